@@ -1,0 +1,1 @@
+"""motionlab app."""
