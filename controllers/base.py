@@ -1,0 +1,455 @@
+"""Controller interface, parameter schema and registry.
+
+A controller is a small object. Its parameters are a frozen dataclass whose fields carry a unit,
+a default, the allowed values and a slider range (:func:`param`); the browser lab, the CLI's
+``--set`` and the scenario files all go through that one schema. Each step the simulation calls
+
+* ``torque(state, ref) -> tau`` (nv,): the control law, using only the controller's *nominal*
+  model (``self.model``: Pinocchio with the believed payload);
+* ``lyapunov(state, ref, truth) -> (V, Vdot_bound)``: the law's certificate evaluated with the
+  *true* plant quantities (``truth.model``), so the lab can plot V(t) and mark where the theorem's
+  bound on V̇ does not hold. Controllers without a theorem return ``(nan, nan)`` and say so in
+  ``guarantee``;
+* ``signals()``: the controller's own signals for the trace (θ̂, ‖η‖, ρ, the active model ...).
+
+Sign convention (control-laws.md): e = q − q_d, ė = q̇ − q̇_d.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import scipy.linalg
+
+from controllers.model import RobotModel
+
+__all__ = [
+    "Controller",
+    "ControllerError",
+    "ParamError",
+    "ParamSpec",
+    "Reference",
+    "State",
+    "Truth",
+    "UnknownControllerError",
+    "controller_names",
+    "get_controller_class",
+    "joint_array",
+    "make_controller",
+    "param",
+    "param_specs",
+    "params_from_dict",
+    "params_to_dict",
+    "register",
+    "error_lyapunov_matrix",
+    "second_order_gains",
+]
+
+
+# --------------------------------------------------------------------------- errors
+
+
+class ControllerError(ValueError):
+    """A controller was asked for something it cannot do (wrong reference space ...)."""
+
+
+class ParamError(ValueError):
+    """A parameter value is unknown, malformed or outside its allowed range."""
+
+
+class UnknownControllerError(ValueError):
+    """No controller is registered under that name."""
+
+
+# --------------------------------------------------------------------------- state types
+
+
+@dataclass(slots=True)
+class State:
+    """What the controller measures at time t (possibly noisy)."""
+
+    t: float
+    q: np.ndarray  # (nv,) rad
+    dq: np.ndarray  # (nv,) rad/s
+    ddq: np.ndarray  # (nv,) rad/s², the plant's last acceleration (for laws that need it)
+
+
+@dataclass(slots=True)
+class Reference:
+    """The reference at time t: joint space (q_d ...) or task space (X_d ...), the other None."""
+
+    q_d: np.ndarray | None = None  # (nv,)
+    dq_d: np.ndarray | None = None
+    ddq_d: np.ndarray | None = None
+    X_d: np.ndarray | None = None  # (3,) end-effector position, world frame, m
+    dX_d: np.ndarray | None = None
+    ddX_d: np.ndarray | None = None
+
+    @property
+    def space(self) -> str:
+        return "joint" if self.q_d is not None else "task"
+
+
+@dataclass(slots=True)
+class Truth:
+    """What only the simulation knows: the true plant, for evaluating certificates."""
+
+    model: RobotModel  # Pinocchio model with the true payload and true link masses
+    q: np.ndarray  # (nv,) true (noise-free) joint positions
+    dq: np.ndarray  # (nv,) true joint velocities
+    B_damp: np.ndarray  # (nv,) viscous joint damping of the plant
+
+
+# --------------------------------------------------------------------------- parameter schema
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Metadata of one controller parameter (carried in the dataclass field's metadata)."""
+
+    unit: str = ""
+    help: str = ""
+    slider: tuple[float, float] = (0.0, 1.0)  # UI range (values outside it are still allowed)
+    bounds: tuple[float, float] = (-math.inf, math.inf)  # allowed values (inclusive)
+    per_joint: bool = False  # a diagonal gain: one number for all joints or one per joint
+    choices: tuple[str, ...] | None = None  # a string parameter picked from these
+    step: float | None = None  # slider step
+    log: bool = False  # slider in log scale
+
+
+def param(
+    default: Any,
+    *,
+    unit: str = "",
+    help: str = "",
+    slider: tuple[float, float] = (0.0, 1.0),
+    bounds: tuple[float, float] = (-math.inf, math.inf),
+    per_joint: bool = False,
+    choices: Sequence[str] | None = None,
+    step: float | None = None,
+    log: bool = False,
+) -> Any:
+    """A dataclass field with its unit, help, allowed bounds and slider range."""
+    spec = ParamSpec(
+        unit=unit,
+        help=help,
+        slider=(float(slider[0]), float(slider[1])),
+        bounds=(float(bounds[0]), float(bounds[1])),
+        per_joint=per_joint,
+        choices=tuple(choices) if choices is not None else None,
+        step=step,
+        log=log,
+    )
+    return field(default=default, metadata={"motionlab": spec})
+
+
+def param_specs(params_cls: type) -> dict[str, ParamSpec]:
+    """Name → ParamSpec of every field of a Params dataclass, in declaration order."""
+    return {
+        f.name: f.metadata.get("motionlab", ParamSpec()) for f in dataclasses.fields(params_cls)
+    }
+
+
+def _check_number(name: str, x: Any, spec: ParamSpec) -> float:
+    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+        raise ParamError(f"parameter '{name}': expected a number [{spec.unit}], got {x!r}")
+    v = float(x)
+    lo, hi = spec.bounds
+    if not math.isfinite(v):
+        raise ParamError(f"parameter '{name}': expected a finite number [{spec.unit}], got {v}")
+    if not lo <= v <= hi:
+        raise ParamError(
+            f"parameter '{name}': {v:g} is outside the allowed range [{lo:g}, {hi:g}]"
+            f"{' ' + spec.unit if spec.unit else ''}"
+        )
+    return v
+
+
+def _coerce(name: str, value: Any, spec: ParamSpec, default: Any, nv: int | None) -> Any:
+    """Validate one value against its spec; return the canonical stored form."""
+    if spec.choices is not None:
+        if value not in spec.choices:
+            raise ParamError(
+                f"parameter '{name}': expected one of {', '.join(spec.choices)}, got {value!r}"
+            )
+        return value
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ParamError(f"parameter '{name}': expected true or false, got {value!r}")
+        return value
+    if isinstance(default, int) and not isinstance(default, bool) and not spec.per_joint:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int | np.integer):
+            raise ParamError(f"parameter '{name}': expected an integer, got {value!r}")
+        _check_number(name, value, spec)
+        return int(value)
+    if spec.per_joint:
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        if isinstance(value, list | tuple):
+            if nv is not None and len(value) not in (1, nv):
+                raise ParamError(
+                    f"parameter '{name}': expected 1 or {nv} numbers (one per joint), "
+                    f"got {len(value)}"
+                )
+            vals = tuple(_check_number(name, x, spec) for x in value)
+            return vals[0] if len(vals) == 1 else vals
+        return _check_number(name, value, spec)
+    if isinstance(default, int | float):
+        return _check_number(name, value, spec)
+    return value
+
+
+def params_from_dict(params_cls: type, values: Mapping[str, Any], nv: int | None = None) -> Any:
+    """Build a Params instance from plain values (TOML, JSON, UI), validating every field.
+
+    Unknown names are an error listing the valid ones; a per-joint gain accepts one number
+    (all joints) or a list of ``nv``.
+    """
+    specs = param_specs(params_cls)
+    defaults = params_cls()
+    unknown = [k for k in values if k not in specs]
+    if unknown:
+        raise ParamError(
+            f"unknown parameter(s) {', '.join(map(repr, unknown))} for {params_cls.__qualname__};"
+            f" valid: {', '.join(specs)}"
+        )
+    clean = {
+        k: _coerce(k, v, specs[k], getattr(defaults, k), nv) for k, v in values.items()
+    }
+    return dataclasses.replace(defaults, **clean)
+
+
+def params_to_dict(params: Any) -> dict[str, Any]:
+    """Plain (TOML/JSON-able) values of a Params instance."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(params):
+        v = getattr(params, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
+def parse_param_text(params_cls: type, name: str, text: str) -> Any:
+    """Parse ``--set NAME=TEXT`` values: ``100``, ``100,50``, ``[100, 50]``, ``true``, ``exact``."""
+    specs = param_specs(params_cls)
+    if name not in specs:
+        raise ParamError(
+            f"unknown parameter {name!r} for {params_cls.__qualname__}; valid: {', '.join(specs)}"
+        )
+    s = text.strip()
+    if specs[name].choices is not None:
+        return s
+    if s.lower() in ("true", "false"):
+        return s.lower() == "true"
+    parts = [p for p in s.strip("[]").replace(",", " ").split() if p]
+    try:
+        nums = [float(p) for p in parts]
+    except ValueError:
+        raise ParamError(f"parameter {name!r}: expected a number or a list, got {text!r}") from None
+    if not nums:
+        raise ParamError(f"parameter {name!r}: expected a number or a list, got {text!r}")
+    return nums[0] if len(nums) == 1 else nums
+
+
+def joint_array(value: float | Sequence[float], nv: int, name: str = "value") -> np.ndarray:
+    """A per-joint value (one number or nv numbers) as an (nv,) float array."""
+    a = np.asarray(value, dtype=float).reshape(-1)
+    if a.size == 1:
+        return np.full(nv, float(a[0]))
+    if a.size != nv:
+        raise ParamError(f"'{name}': expected 1 or {nv} numbers (one per joint), got {a.size}")
+    return a.copy()
+
+
+# --------------------------------------------------------------------------- shared gain math
+
+
+def second_order_gains(params: Any, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """(K_P, K_D) diagonals from a Params with ``gain_form``, ``omega``, ``zeta``, ``K_P``, ``K_D``.
+
+    ``gain_form = "omega_zeta"``: K_P = ω², K_D = 2ζω (per joint); ``"raw"``: the gains as given.
+    """
+    if params.gain_form == "omega_zeta":
+        w = joint_array(params.omega, nv, "omega")
+        z = joint_array(params.zeta, nv, "zeta")
+        return w * w, 2.0 * z * w
+    return joint_array(params.K_P, nv, "K_P"), joint_array(params.K_D, nv, "K_D")
+
+
+def error_lyapunov_matrix(Kp: np.ndarray, Kd: np.ndarray, Q: np.ndarray | None = None) -> np.ndarray:
+    """P > 0 solving AᵀP + PA = −Q for A = [[0, I], [−K_P, −K_D]] (Q defaults to I).  # (2n, 2n)"""
+    n = Kp.size
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(Kp), -np.diag(Kd)]])
+    Qm = np.eye(2 * n) if Q is None else Q
+    P = scipy.linalg.solve_continuous_lyapunov(A.T, -Qm)
+    return 0.5 * (P + P.T)
+
+
+# --------------------------------------------------------------------------- controller base
+
+
+@dataclass(frozen=True)
+class NoParams:
+    """A controller without parameters."""
+
+
+_NAN_PAIR = (math.nan, math.nan)
+_NO_SIGNALS: dict[str, float] = {}
+
+
+class Controller:
+    """Base class. Subclasses set the class attributes and implement ``torque``.
+
+    Class attributes
+    ----------------
+    name      registry key (``pd_gravity``)
+    title     short display name
+    family    group in menus ("PD", "Inverse dynamics" ...)
+    summary   one line: what it does
+    law       the law in words and symbols (unicode), shown in the UI
+    Params    frozen dataclass of parameters (fields made with :func:`param`)
+    guarantee what V certifies ("" when V is not a guarantee: the UI then says so)
+    reference which reference space it tracks: "joint" or "task"
+    """
+
+    name: ClassVar[str] = ""
+    title: ClassVar[str] = ""
+    family: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    law: ClassVar[str] = ""
+    Params: ClassVar[type] = NoParams
+    guarantee: ClassVar[str] = ""
+    reference: ClassVar[str] = "joint"
+
+    def __init__(self, model: RobotModel, params: Any = None) -> None:
+        self.model = model
+        self.nv = model.nv
+        self.params: Any = None
+        self.set_params(self.Params() if params is None else params)
+        self.reset()
+
+    # -- parameters -----------------------------------------------------------------
+    def set_params(self, params: Any) -> None:
+        """Install new parameters (a Params instance or a dict); takes effect at the next step."""
+        if isinstance(params, Mapping):
+            params = params_from_dict(self.Params, params, self.nv)
+        elif not isinstance(params, self.Params):
+            raise ParamError(
+                f"{self.name}: expected {self.Params.__qualname__} or a dict, got {type(params)!r}"
+            )
+        else:
+            # Re-validate (a dataclass built by hand may carry any value).
+            params = params_from_dict(self.Params, params_to_dict(params), self.nv)
+        self.params = params
+        self.configure()
+
+    def update_params(self, **changes: Any) -> None:
+        """Change some parameters, keep the others."""
+        values = params_to_dict(self.params)
+        values.update(changes)
+        self.set_params(values)
+
+    def configure(self) -> None:
+        """Precompute arrays from ``self.params`` (called after every parameter change)."""
+
+    def set_model(self, model: RobotModel) -> None:
+        """Swap the nominal model (the believed payload changed); keeps internal state."""
+        self.model = model
+        self.configure()
+
+    # -- the law --------------------------------------------------------------------
+    def reset(self) -> None:
+        """Clear internal state (integrators, estimates) before a run."""
+
+    def torque(self, state: State, ref: Reference) -> np.ndarray:
+        raise NotImplementedError
+
+    def lyapunov(self, state: State, ref: Reference, truth: Truth) -> tuple[float, float]:
+        """(V, bound on V̇) evaluated with the true plant; (nan, nan) without a theorem."""
+        return _NAN_PAIR
+
+    def signals(self) -> dict[str, float]:
+        """The controller's own scalar signals for the trace (name → value)."""
+        return _NO_SIGNALS
+
+    def signal_names(self) -> tuple[str, ...]:
+        """Names ``signals()`` will return (fixed for a run, so the trace can allocate)."""
+        return tuple(self.signals())
+
+    # -- helpers for subclasses -------------------------------------------------------
+    def require_joint_reference(self, ref: Reference) -> None:
+        if ref.q_d is None:
+            raise ControllerError(
+                f"controller {self.name!r} tracks a joint-space reference, but the scenario's "
+                "trajectory is task-space; pick a joint trajectory or a task-space controller"
+            )
+
+    @classmethod
+    def describe(cls) -> dict[str, Any]:
+        """Registry entry: everything a menu or the CLI needs to show this controller."""
+        defaults = params_to_dict(cls.Params())
+        return {
+            "name": cls.name,
+            "title": cls.title or cls.name,
+            "family": cls.family,
+            "summary": cls.summary,
+            "law": cls.law,
+            "guarantee": cls.guarantee,
+            "reference": cls.reference,
+            "params": {
+                k: {"default": defaults[k], **dataclasses.asdict(s)}
+                for k, s in param_specs(cls.Params).items()
+            },
+        }
+
+
+# --------------------------------------------------------------------------- registry
+
+_REGISTRY: dict[str, type[Controller]] = {}
+C_ = TypeVar("C_", bound=type[Controller])
+
+
+def register(cls: C_) -> C_:
+    """Class decorator: add a controller to the registry under ``cls.name``."""
+    if not cls.name:
+        raise TypeError(f"{cls.__qualname__} has no name")
+    if cls.name in _REGISTRY and _REGISTRY[cls.name] is not cls:
+        raise TypeError(f"controller name {cls.name!r} is registered twice")
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def _load_all() -> None:
+    import controllers  # noqa: F401  (importing the package registers the built-in laws)
+
+
+def controller_names() -> list[str]:
+    _load_all()
+    return sorted(_REGISTRY)
+
+
+def controller_classes() -> list[type[Controller]]:
+    _load_all()
+    return [_REGISTRY[k] for k in sorted(_REGISTRY)]
+
+
+def get_controller_class(name: str) -> type[Controller]:
+    _load_all()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise UnknownControllerError(
+            f"unknown controller {name!r}; available: {', '.join(sorted(_REGISTRY))}"
+        ) from None
+
+
+def make_controller(name: str, model: RobotModel, params: Any = None) -> Controller:
+    """Instantiate a registered controller with validated parameters."""
+    return get_controller_class(name)(model, params)
+
