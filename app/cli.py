@@ -1,0 +1,183 @@
+"""``motionlab``: the command line.
+
+    motionlab run SCENARIO [--controller NAME] [--set KEY=VALUE ...] [--payload-mass KG]
+                  [--payload-estimate KG] [--duration S] [--out DIR]
+    motionlab list [robots|controllers|scenarios]
+    motionlab bench [--robot ur5] [--steps N]
+    motionlab serve [--host H] [--port P]
+
+``run`` writes ``DIR/metrics.json``, ``DIR/trace.csv`` and ``DIR/plot.png``. Exit codes:
+0 the run finished, 1 it diverged or the controller failed (see metrics.json), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(ValueError):
+    """Bad command-line input."""
+
+
+def _parse_sets(items: Sequence[str], controller: str) -> dict[str, Any]:
+    from controllers.base import get_controller_class, parse_param_text
+
+    cls = get_controller_class(controller)
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--set expects KEY=VALUE (e.g. --set K_P=100), got {item!r}")
+        key, text = item.split("=", 1)
+        out[key.strip()] = parse_param_text(cls.Params, key.strip(), text)
+    return out
+
+
+def build_scenario(args: argparse.Namespace) -> Any:
+    """The scenario file with the command-line overrides applied (validated again)."""
+    from scenes.scenario import load_scenario, scenario_from_dict, scenario_to_dict
+
+    sc = load_scenario(args.scenario)
+    d = scenario_to_dict(sc)
+    if args.controller:
+        d["controller"] = {"name": args.controller, "params": {}}
+    name = d["controller"]["name"]
+    d["controller"]["params"].update(_parse_sets(args.set or [], name))
+    if args.payload_mass is not None:
+        d["payload"]["true"]["mass"] = args.payload_mass
+    if args.payload_estimate is not None:
+        d["payload"]["believed"]["mass"] = args.payload_estimate
+    if args.duration is not None:
+        d["duration"] = args.duration
+    return scenario_from_dict(d, name=sc.name)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from app.plots import plot_trace
+    from scenes.metrics import compute_metrics
+    from scenes.simulation import Simulation
+
+    sc = build_scenario(args)
+    sim = Simulation(sc)
+    trace = sim.run()
+    metrics = compute_metrics(trace, sc)
+    out = Path(args.out or Path("runs") / sc.name)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    trace.to_csv(out / "trace.csv")
+    if not args.no_plot:
+        title = f"{sc.name}: {sc.controller.name} on {sc.robot}"
+        plot_trace(trace, out / "plot.png", title=title, tau_limit=sim.tau_limit, metrics=metrics)
+    unit = metrics["error_units"]
+    print(f"{sc.name}: {metrics['status']}", end="")
+    if metrics["rms_error"] is not None:
+        print(f"  rms ‖e‖ = {metrics['rms_error']:.4g} {unit}, final ‖e‖ = "
+              f"{metrics['final_error']:.4g} {unit}, max |τ| = {metrics['max_torque']:.4g} N·m",
+              end="")
+    print(f"\n  wrote {out}/metrics.json, trace.csv{'' if args.no_plot else ', plot.png'}")
+    if metrics["status"] != "ok":
+        print(f"  {metrics['message']}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    return EXIT_OK
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from controllers.base import controller_classes
+    from scenes.robots import ROBOTS
+    from scenes.scenario import catalog_paths, load_scenario
+
+    what = args.what
+    if what in (None, "robots"):
+        print("Robots:")
+        for name, spec in ROBOTS.items():
+            print(f"  {name:18s} {spec.description}")
+    if what in (None, "controllers"):
+        print("Controllers:")
+        fam = ""
+        for cls in sorted(controller_classes(), key=lambda c: (c.family, c.name)):
+            if cls.family != fam:
+                fam = cls.family
+                print(f"  [{fam}]")
+            print(f"    {cls.name:24s} {cls.summary}")
+    if what in (None, "scenarios"):
+        print("Scenarios (scenes/catalog):")
+        for p in catalog_paths():
+            sc = load_scenario(p)
+            print(f"  {p.stem:34s} {sc.title or sc.description}")
+    return EXIT_OK
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from app.bench import run_bench
+
+    print(run_bench(robot=args.robot, steps=args.steps))
+    return EXIT_OK
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    try:
+        from app.lab.server import serve  # the browser lab
+    except ImportError:
+        print(
+            f"motionlab serve: the browser lab is not built yet; it will be served at "
+            f"http://{args.host}:{args.port}/. Meanwhile use `motionlab run` and "
+            "`motionlab list` (see README).",
+            file=sys.stderr,
+        )
+        return EXIT_RUN_FAILED
+    return int(serve(host=args.host, port=args.port, workers=args.workers) or 0)
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="motionlab", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run one scenario headless")
+    r.add_argument("scenario", help="a scenario TOML file (or a catalog name)")
+    r.add_argument("--controller", help="override the scenario's controller")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="a controller parameter (a diagonal gain takes one number or a list)")
+    r.add_argument("--payload-mass", type=float, metavar="KG", help="the plant's true payload")
+    r.add_argument("--payload-estimate", type=float, metavar="KG",
+                   help="the payload the controller believes")
+    r.add_argument("--duration", type=float, metavar="S")
+    r.add_argument("--out", metavar="DIR", help="output folder (default runs/SCENARIO)")
+    r.add_argument("--no-plot", action="store_true", help="skip plot.png")
+    r.set_defaults(fn=cmd_run)
+
+    ls = sub.add_parser("list", help="robots, controllers and catalog scenarios")
+    ls.add_argument("what", nargs="?", choices=["robots", "controllers", "scenarios"])
+    ls.set_defaults(fn=cmd_list)
+
+    b = sub.add_parser("bench", help="cost of the simulation loop vs the bare calls")
+    b.add_argument("--robot", default="ur5")
+    b.add_argument("--steps", type=int, default=5000)
+    b.set_defaults(fn=cmd_bench)
+
+    s = sub.add_parser("serve", help="start the browser lab")
+    s.add_argument("--host", default="127.0.0.1")
+    s.add_argument("--port", type=int, default=8000)
+    s.add_argument("--workers", type=int, default=None)
+    s.set_defaults(fn=cmd_serve)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = make_parser().parse_args(argv)
+    try:
+        return int(args.fn(args))
+    except (ValueError, TypeError, FileNotFoundError) as ex:
+        # Every bad input in motionlab is a ValueError/TypeError subclass with a message
+        # that says what was expected.
+        print(f"motionlab {args.command}: error: {ex}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,78 @@
+"""Metrics of a run: the numbers ``metrics.json`` carries and graders check.
+
+All errors are the true tracking error in the reference's space (rad for joint references,
+m for Cartesian ones; ``error_units`` says which).
+
+- ``rms_error``       sqrt(mean over samples of ‖e‖²), whole run
+- ``final_error``     ‖e‖ at the last sample
+- ``max_abs_error``   max over samples and joints of |e_i|
+- ``max_torque``      max |τ_i| applied (after limits), N·m
+- ``settling_time``   first t after which ‖e‖ stays ≤ ``settle_tol``; null if it never does
+- ``steady_state_error``  mean e_i over the last 10 % of the run, per joint (or axis)
+- ``vdot_violation_fraction``  share of samples where the numerical V̇ exceeds the bound
+- ``saturated_fraction``  share of samples where the limits changed the commanded torque
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from scenes.scenario import Scenario
+from scenes.trace import Trace
+
+
+def _f(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def settling_time(t: np.ndarray, e_norm: np.ndarray, tol: float) -> float | None:
+    """First time after which ``e_norm`` stays within ``tol``; None if it ends outside."""
+    if e_norm.size == 0 or e_norm[-1] > tol:
+        return None
+    outside = np.nonzero(e_norm > tol)[0]
+    return float(t[0]) if outside.size == 0 else float(t[min(outside[-1] + 1, t.size - 1)])
+
+
+def compute_metrics(trace: Trace, scenario: Scenario) -> dict[str, Any]:
+    n = len(trace)
+    status = trace.status if trace.status != "finished" else "ok"
+    out: dict[str, Any] = {
+        "status": status,
+        "message": trace.message,
+        "scenario": scenario.name,
+        "robot": scenario.robot,
+        "controller": scenario.controller.name,
+        "error_space": trace.error_space,
+        "error_units": "rad" if trace.error_space == "joint" else "m",
+        "samples": n,
+        "duration": float(trace.t[-1]) if n else 0.0,
+    }
+    if n == 0:
+        out.update(rms_error=None, final_error=None, max_abs_error=None, max_torque=None,
+                   settling_time=None, steady_state_error=None)
+        return out
+    e, en = trace.e, trace.e_norm
+    tail = e[int(0.9 * n) :] if n >= 10 else e[-1:]
+    tau, tau_cmd = trace.tau, trace.tau_cmd
+    V = trace.V
+    out.update(
+        rms_error=_f(np.sqrt(np.mean(en**2))),
+        final_error=_f(en[-1]),
+        max_abs_error=_f(np.max(np.abs(e))),
+        max_torque=_f(np.max(np.abs(tau))),
+        settling_time=settling_time(trace.t, en, scenario.metrics.settle_tol),
+        steady_state_error=[_f(x) for x in tail.mean(axis=0)],
+        V_initial=_f(V[0]),
+        V_final=_f(V[-1]),
+        vdot_violation_fraction=(
+            _f(np.mean(trace.violations())) if np.isfinite(trace.Vdot_bound).any() else None
+        ),
+        saturated_fraction=_f(np.mean(np.any(np.abs(tau - tau_cmd) > 1e-12, axis=1))),
+    )
+    for k, v in trace.signals.items():
+        out[f"final_{k}"] = _f(v[-1])
+    return out

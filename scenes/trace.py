@@ -1,0 +1,207 @@
+"""Trace: what one run recorded, one row per control step, in preallocated arrays.
+
+The error ``e`` is the true (noise-free) tracking error in the reference's space: joint space
+(e = q − q_d, rad) for joint trajectories, task space (e = X − X_d, m) for Cartesian ones.
+``Vdot`` is the numerical derivative of the recorded V (second-order central differences);
+``violations()`` marks the samples where it exceeds the theorem's bound ``Vdot_bound``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controllers.base import Reference
+
+_VEC = ("q", "dq", "q_d", "dq_d", "ddq_d", "tau_cmd", "tau")
+_TASK = ("X", "X_d", "dX_d", "ddX_d")
+_ERR = ("e", "de")
+_SCALAR = ("t", "V", "Vdot_bound")
+
+
+class Trace:
+    """Recorded signals of a run. Arrays are views of the filled part: ``trace.q`` is (N, nv)."""
+
+    def __init__(
+        self,
+        nv: int,
+        error_space: str = "joint",
+        signal_names: Sequence[str] = (),
+        capacity: int = 1024,
+        max_samples: int | None = None,
+        dt: float = 0.001,
+    ) -> None:
+        self.nv = nv
+        self.error_space = error_space
+        self.ne = nv if error_space == "joint" else 3
+        self.max_samples = max_samples
+        self.dt = dt
+        self.status = "ok"
+        self.message = ""
+        self._n = 0
+        self._cap = max(2, capacity)
+        self._buf: dict[str, np.ndarray] = {}
+        for k in _SCALAR:
+            self._buf[k] = np.full(self._cap, np.nan)
+        for k in _VEC:
+            self._buf[k] = np.full((self._cap, nv), np.nan)
+        for k in _ERR:
+            self._buf[k] = np.full((self._cap, self.ne), np.nan)
+        if error_space == "task":
+            for k in _TASK:
+                self._buf[k] = np.full((self._cap, 3), np.nan)
+        self.signal_names: list[str] = []
+        self._sig: dict[str, np.ndarray] = {}
+        for s in signal_names:
+            self._add_signal(s)
+
+    # ------------------------------------------------------------------ writing
+    def _add_signal(self, name: str) -> None:
+        self.signal_names.append(name)
+        self._sig[name] = np.full(self._cap, np.nan)
+
+    def _make_room(self) -> None:
+        if self.max_samples is not None and self._n >= self.max_samples:
+            keep = self.max_samples // 2  # a rolling window: drop the oldest half
+            for arrs in (self._buf, self._sig):
+                for a in arrs.values():
+                    a[:keep] = a[self._n - keep : self._n]
+                    a[keep:] = np.nan
+            self._n = keep
+            return
+        new = self._cap * 2
+        if self.max_samples is not None:
+            new = min(new, self.max_samples)
+        for arrs in (self._buf, self._sig):
+            for k, a in arrs.items():
+                b = np.full((new, *a.shape[1:]), np.nan)
+                b[: self._n] = a[: self._n]
+                arrs[k] = b
+        self._cap = new
+
+    def append(
+        self,
+        t: float,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref: Reference,
+        e: np.ndarray,
+        de: np.ndarray,
+        tau_cmd: np.ndarray,
+        tau: np.ndarray,
+        V: float,
+        Vdot_bound: float,
+        signals: dict[str, Any],
+        X: np.ndarray | None = None,
+    ) -> None:
+        if self._n >= self._cap:
+            self._make_room()
+        i, b = self._n, self._buf
+        b["t"][i] = t
+        b["q"][i] = q
+        b["dq"][i] = dq
+        b["e"][i] = e
+        b["de"][i] = de
+        b["tau_cmd"][i] = tau_cmd
+        b["tau"][i] = tau
+        b["V"][i] = V
+        b["Vdot_bound"][i] = Vdot_bound
+        if ref.q_d is not None:
+            b["q_d"][i] = ref.q_d
+            b["dq_d"][i] = ref.dq_d
+            b["ddq_d"][i] = ref.ddq_d
+        elif "X_d" in b:
+            b["X"][i] = X
+            b["X_d"][i] = ref.X_d
+            b["dX_d"][i] = ref.dX_d
+            b["ddX_d"][i] = ref.ddX_d
+        if signals:
+            sig = self._sig
+            for k, v in signals.items():
+                if k not in sig:
+                    self._add_signal(k)
+                    sig = self._sig
+                sig[k][i] = v
+        self._n = i + 1
+
+    # ------------------------------------------------------------------ reading
+    def __len__(self) -> int:
+        return self._n
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        buf = self.__dict__.get("_buf")
+        if buf is not None and name in buf:
+            return buf[name][: self._n]
+        raise AttributeError(name)
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        return {k: v[: self._n] for k, v in self._sig.items()}
+
+    @property
+    def e_norm(self) -> np.ndarray:
+        return np.linalg.norm(self.e, axis=1)
+
+    @property
+    def Vdot(self) -> np.ndarray:
+        """dV/dt by second-order central differences (one-sided at the ends)."""
+        V, t = self.V, self.t
+        if V.size < 3:
+            return np.full(V.size, np.nan)
+        return np.gradient(V, t, edge_order=2)
+
+    def violations(self, rtol: float = 0.01) -> np.ndarray:
+        """Samples where the numerical V̇ exceeds the bound by more than ``rtol`` × max |bound|.
+
+        The slack covers the error of numerical differentiation and of the zero-order hold
+        (both vanish as the control period shrinks); it is scaled by the run's largest |V̇ bound|
+        so it is unit-free. Samples without a certificate (NaN) never count.
+        """
+        Vd, bound = self.Vdot, self.Vdot_bound
+        finite = np.isfinite(Vd) & np.isfinite(bound)
+        if not finite.any():
+            return np.zeros(Vd.size, dtype=bool)
+        scale = float(np.max(np.abs(bound[finite]))) or 1.0
+        out = np.zeros(Vd.size, dtype=bool)
+        out[finite] = Vd[finite] - bound[finite] > rtol * scale + 1e-12
+        return out
+
+    # ------------------------------------------------------------------ export
+    def columns(self) -> dict[str, np.ndarray]:
+        """Flat, named columns (the CSV): t, q0.., dq0.., q_d0.., e0.., tau0.., V ..."""
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        for k in ("q", "dq", "q_d", "dq_d", "ddq_d", "e", "de", "tau", "tau_cmd"):
+            a = getattr(self, k)
+            for j in range(a.shape[1]):
+                cols[f"{k}{j}"] = a[:, j]
+        if self.error_space == "task":
+            for k in _TASK:
+                a = getattr(self, k)
+                for j in range(3):
+                    cols[f"{k}{j}"] = a[:, j]
+        cols["V"] = self.V
+        cols["Vdot_bound"] = self.Vdot_bound
+        cols["Vdot"] = self.Vdot
+        for k, v in self.signals.items():
+            cols[k] = v
+        return cols
+
+    def to_csv(self, path: str | Path | None = None) -> str:
+        """Write (or return) the trace as CSV with a header row."""
+        cols = self.columns()
+        data = np.column_stack(list(cols.values())) if self._n else np.zeros((0, len(cols)))
+        out = io.StringIO()
+        np.savetxt(out, data, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
+        text = out.getvalue()
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    def last(self, name: str) -> float | np.ndarray:
+        a = getattr(self, name)
+        return a[-1] if len(a) else math.nan
