@@ -7,7 +7,7 @@ interface and ``controller_names()`` for what is available.
 from importlib import import_module
 
 # One module per controller family; each registers its classes with @register.
-_FAMILIES: tuple[str, ...] = ()
+_FAMILIES: tuple[str, ...] = ("pd", "pid", "inverse_dynamics", "task_space")
 
 for _m in _FAMILIES:
     import_module(f"controllers.{_m}")
