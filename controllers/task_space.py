@@ -81,10 +81,9 @@ class TaskSpaceIDParams:
     )
     singular_threshold: float = param(
         0.05,
-        unit="m",
-        help="below this σ_min(J) the arm is 'near a singularity'",
-        slider=(0.0, 0.3),
-        bounds=(0.0, _INF),
+        help="near a singularity when σ_min(J)/σ_max(J) is below this (scale-free)",
+        slider=(0.0, 0.5),
+        bounds=(0.0, 1.0),
     )
     damping_max: float = param(
         0.05,
@@ -120,9 +119,11 @@ class TaskSpaceID(Controller):
 
     X is the end-effector position (world frame), J its linear Jacobian (LOCAL_WORLD_ALIGNED)
     restricted to the rows the arm can move (``movable_rows``; a planar arm keeps x and z),
-    J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with λ = ``damping``, raised to sqrt(λ² + λ_max²(1 − (σ/σ₀)²)) when
-    σ_min(J) < σ₀ = ``singular_threshold``. A joint reference is turned into a task reference
-    by X_d = fk(q_d), Ẋ_d = J(q_d)q̇_d, Ẍ_d = J(q_d)q̈_d + J̇q̇(q_d, q̇_d).
+    J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with λ = ``damping``, raised to sqrt(λ² + λ_max²(1 − (κ/κ₀)²)) when
+    κ = σ_min(J)/σ_max(J) < κ₀ = ``singular_threshold`` (a ratio, so the test does not depend
+    on the arm's size; ``signals()`` flags ``near_singular`` then). A joint reference is
+    turned into a task reference by X_d = fk(q_d), Ẋ_d = J(q_d)q̇_d,
+    Ẍ_d = J(q_d)q̈_d + J̇q̇(q_d, q̇_d).
 
     Exact model, λ → 0, away from singularities: Ẍ = J a_q + J̇q̇ = a_X, so
     x_X = [X − X_d; Ẋ − Ẋ_d] obeys ẋ_X = A x_X (A = [[0, I], [−K_P, −K_D]]).
@@ -188,12 +189,13 @@ class TaskSpaceID(Controller):
         X = model.ee_pose(q)[0][r]
         a_X = ddX_d - self._Kp * (X - X_d) - self._Kd * (J @ dq - dX_d)
         s2, U = np.linalg.eigh(J @ J.T)  # JJᵀ = U diag(σ²) Uᵀ, σ² ascending
-        s2_min = float(s2[0])
+        s2_min, s2_max = float(s2[0]), float(s2[-1])
         sigma_min = math.sqrt(s2_min) if s2_min > 0.0 else 0.0
+        ratio = sigma_min / math.sqrt(s2_max) if s2_max > 0.0 else 0.0  # 1 / condition number
         lam2 = p.damping**2
-        near = sigma_min < p.singular_threshold
+        near = ratio < p.singular_threshold
         if near:
-            lam2 += p.damping_max**2 * (1.0 - (sigma_min / p.singular_threshold) ** 2)
+            lam2 += p.damping_max**2 * (1.0 - (ratio / p.singular_threshold) ** 2)
         a_0 = -p.K_null * dq  # (nv,)
         rhs = a_X - model.Jdot_dq(q, dq)[r] - J @ a_0
         # a_q = Jᵀ(JJᵀ + λ²I)⁻¹ rhs + a_0 = J⁺(a_X − J̇q̇) + (I − J⁺J)a_0
