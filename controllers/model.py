@@ -172,23 +172,24 @@ def project_theta(theta: np.ndarray, mass_floor: float, inertia_floor: float = 1
     rotational inertia about the com, I_c, is made symmetric and its eigenvalues are raised
     to at least ``inertia_floor`` (kg m²), so the result is accepted by
     :meth:`RobotModel.set_theta`. A body that is already plausible is returned unchanged
-    (up to round-off). ``mass_floor`` must be > 0 kg.
+    (bit for bit). ``mass_floor`` must be > 0 kg.
     """
     if not (math.isfinite(mass_floor) and mass_floor > 0.0):
         raise ThetaError(f"mass_floor must be finite and > 0 kg, found {mass_floor!r}")
     T = np.array(theta, dtype=float).reshape(-1, 10)
     if not np.all(np.isfinite(T)):
         raise ThetaError("theta must be finite to be projected")
-    mc = T[:, 1:4].copy()
-    T[:, 0] = np.maximum(T[:, 0], mass_floor)
-    T[:, 1:4] = mc  # keep the first moment: c = mc / m with the floored mass
+    T[:, 0] = np.maximum(T[:, 0], mass_floor)  # mc kept: c = mc / m with the floored mass
     m, c, I_c = _rotational_inertia_about_com(T)
     lam, U = np.linalg.eigh(0.5 * (I_c + I_c.transpose(0, 2, 1)))
-    if np.all(lam >= inertia_floor):
-        return T.reshape(-1)
-    lam = np.maximum(lam, inertia_floor)
-    I_c = np.einsum("bij,bj,bkj->bik", U, lam, U)
-    return _pack(m, c, I_c).reshape(-1)
+    fix = lam[:, 0] < inertia_floor
+    if fix.any():
+        lam_f = np.maximum(lam[fix], inertia_floor)
+        I_f = np.einsum("bij,bj,bkj->bik", U[fix], lam_f, U[fix])
+        mc = T[fix, 1:4]
+        T[fix] = _pack(m[fix], c[fix], I_f)
+        T[fix, 1:4] = mc  # exactly as given (_pack recomputes m c)
+    return T.reshape(-1)
 
 
 class RobotModel:
@@ -285,7 +286,9 @@ class RobotModel:
 
     def Y(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """Regressor Y(q, q̇, q̈) (nv, 10 nbodies): Y θ + armature ∘ q̈ = M q̈ + C q̇ + g."""
-        return pin.computeJointTorqueRegressor(self.model, self.data, q, dq, ddq)
+        return pin.computeJointTorqueRegressor(self.model, self.data, q, dq, ddq).reshape(
+            self.nv, -1
+        )  # eigenpy returns a 1-row matrix as 1-D: keep (nv, 10 nbodies)
 
     def Y_sl(self, q: np.ndarray, dq: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Slotine–Li regressor (nv, 10 nbodies): Y_sl θ + armature ∘ a = M a + C(q, q̇) v + g.
@@ -304,7 +307,7 @@ class RobotModel:
         Y2 = pin.computeJointTorqueRegressor(self.model, self.data, q, 0.5 * (dq - v), a)
         Y1 *= 2.0
         Y1 -= Y2
-        return Y1
+        return Y1.reshape(self.nv, -1)
 
     # --- parameters ---------------------------------------------------------------------
 
@@ -343,7 +346,7 @@ class RobotModel:
         for i, row in enumerate(T):
             if not row[0] > 0.0:
                 return ThetaError(
-                    f"theta: the body of joint {names[i + 1]!r} has mass {row[0]!r} kg; "
+                    f"theta: the body of joint {names[i + 1]!r} has mass {float(row[0])!r} kg; "
                     f"it must be > 0{hint}"
                 )
         I_c = _rotational_inertia_about_com(T)[2]
@@ -374,7 +377,7 @@ class RobotModel:
         """Frame Jacobian (6, nv), LOCAL_WORLD_ALIGNED: [ṗ; ω] = J(q) q̇."""
         return pin.computeFrameJacobian(
             self.model, self.data, q, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED
-        )
+        ).reshape(6, self.nv)  # eigenpy returns a 1-column matrix as 1-D
 
     def Jdot_dq(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """J̇(q, q̇) q̇ (6,): classical [p̈; ω̇] of the ee frame at q̈ = 0, LOCAL_WORLD_ALIGNED."""
@@ -384,8 +387,14 @@ class RobotModel:
         ).vector
 
     def kinetic_energy(self, q: np.ndarray, dq: np.ndarray) -> float:
-        """T = ½ q̇ᵀ M(q) q̇ (J), rotor inertia included."""
-        return float(pin.computeKineticEnergy(self.model, self.data, q, dq))
+        """T = ½ q̇ᵀ M(q) q̇ (J), rotor inertia included.
+
+        From crba, not ``pin.computeKineticEnergy``: in pin 4.1 that one leaves out the
+        armature of revolute joints about a non-principal axis (``RevoluteUnaligned``, e.g.
+        planar2's −y axis), so Ḣ = q̇ᵀτ would fail there.
+        """
+        dq = np.asarray(dq)
+        return 0.5 * float(dq @ pin.crba(self.model, self.data, q) @ dq)
 
     def potential_energy(self, q: np.ndarray) -> float:
         """P(q) = −Σ m_i gᵀ c_i(q) (J), zero for coms at the world origin; ∂P/∂q = g(q)."""
