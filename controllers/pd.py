@@ -101,8 +101,7 @@ class PD(Controller):
         q_d, dq_d, _ = joint_reference(self, ref)
         q, dq = truth.q, truth.dq
         e = q - q_d
-        M = truth.model.M(q)  # (nv, nv)
-        V = 0.5 * dq @ M @ dq + 0.5 * e @ (self._Kp * e)
+        V = truth.model.kinetic_energy(q, dq) + 0.5 * e @ (self._Kp * e)  # ½q̇ᵀMq̇ + ½eᵀK_P e
         bound = -dq @ (self._Kd * dq) - e @ (self._Kp * dq_d)
         g = truth.model.g(q)  # (nv,)
         if self.compensate_gravity:

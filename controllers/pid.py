@@ -156,7 +156,7 @@ class PID(Controller):
         self._z = z_new
         tau = tau_pd - self._Ki * self._z
         if self._limited:
-            tau = np.clip(tau, -self._tmax, self._tmax)
+            tau = np.minimum(np.maximum(tau, -self._tmax), self._tmax)
         return tau
 
     def signals(self) -> dict[str, float]:
