@@ -93,7 +93,7 @@ class PID(Controller):
 
     Anti-windup (conditional integration, "clamping"): joint i's integral is frozen while the
     unclipped command exceeds τ_max,i *and* integrating would push it further out
-    (τ_i · (−K_I,i e_i) > 0). The integral is then bounded by (τ_max + |K_P e + K_D ė|)/K_I.
+    (τ_i · (−K_I,i e_i) > 0). So |K_I z| stays below τ_max + |τ_PD| (τ_PD: the other terms).
     ``tau_max = 0`` means no limit (no clipping, plain integration). z integrates e over the
     differences of ``state.t`` (the control rate may be lower than the physics rate).
 

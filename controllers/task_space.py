@@ -23,7 +23,7 @@ from controllers.model import RobotModel
 
 __all__ = ["TaskSpaceID", "TaskSpaceIDParams", "movable_rows"]
 
-_INF = float("inf")
+_GE0 = (0.0, float("inf"))  # allowed values of gains and damping
 _AXES = "xyz"
 
 
@@ -39,58 +39,34 @@ class TaskSpaceIDParams:
     omega: float = param(
         10.0,
         unit="rad/s",
-        help="natural frequency ω of the end-effector error",
+        help="natural frequency of the ee error",
         slider=(0.5, 50.0),
-        bounds=(0.0, _INF),
+        bounds=_GE0,
     )
     zeta: float = param(
-        1.0,
-        help="damping ratio ζ of the end-effector error",
-        slider=(0.0, 2.0),
-        bounds=(0.0, _INF),
-        step=0.05,
+        1.0, help="damping ratio ζ of the ee error", slider=(0, 2), step=0.05, bounds=_GE0
     )
     K_P: float = param(
-        100.0,
-        unit="1/s²",
-        help="task proportional gain (gain_form = raw)",
-        slider=(0.0, 2500.0),
-        bounds=(0.0, _INF),
+        100.0, unit="1/s²", help="task P gain (raw form)", slider=(0, 2500), bounds=_GE0
     )
     K_D: float = param(
-        20.0,
-        unit="1/s",
-        help="task derivative gain (gain_form = raw)",
-        slider=(0.0, 100.0),
-        bounds=(0.0, _INF),
+        20.0, unit="1/s", help="task D gain (raw form)", slider=(0, 100), bounds=_GE0
     )
     K_null: float = param(
-        1.0,
-        unit="1/s",
-        help="null-space damping, a_0 = −K_null q̇ (redundant arms)",
-        slider=(0.0, 20.0),
-        bounds=(0.0, _INF),
+        1.0, unit="1/s", help="null-space damping a_0 = −K_null q̇", slider=(0, 20), bounds=_GE0
     )
     damping: float = param(
-        1e-3,
-        unit="m",
-        help="damping λ of J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ far from singularities",
-        slider=(0.0, 0.1),
-        bounds=(0.0, _INF),
-        log=True,
+        1e-3, unit="m", help="λ of J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹", slider=(0, 0.1), log=True, bounds=_GE0
     )
     singular_threshold: float = param(
-        0.05,
-        help="near a singularity when σ_min(J)/σ_max(J) is below this (scale-free)",
-        slider=(0.0, 0.5),
-        bounds=(0.0, 1.0),
+        0.05, help="near a singularity below this σ_min/σ_max", slider=(0, 0.5), bounds=(0, 1)
     )
     damping_max: float = param(
         0.05,
         unit="m",
-        help="extra damping reached at σ_min = 0 (raised smoothly below the threshold)",
-        slider=(0.0, 0.3),
-        bounds=(0.0, _INF),
+        help="λ added at σ_min = 0 (smoothly from the threshold)",
+        slider=(0, 0.3),
+        bounds=_GE0,
     )
 
 
