@@ -77,9 +77,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     unit = metrics["error_units"]
     print(f"{sc.name}: {metrics['status']}", end="")
     if metrics["rms_error"] is not None:
-        print(f"  rms ‖e‖ = {metrics['rms_error']:.4g} {unit}, final ‖e‖ = "
-              f"{metrics['final_error']:.4g} {unit}, max |τ| = {metrics['max_torque']:.4g} N·m",
-              end="")
+        print(
+            f"  rms ‖e‖ = {metrics['rms_error']:.4g} {unit}, final ‖e‖ = "
+            f"{metrics['final_error']:.4g} {unit}, max |τ| = {metrics['max_torque']:.4g} N·m",
+            end="",
+        )
     print(f"\n  wrote {out}/metrics.json, trace.csv{'' if args.no_plot else ', plot.png'}")
     if metrics["status"] != "ok":
         print(f"  {metrics['message']}", file=sys.stderr)
@@ -141,11 +143,16 @@ def make_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one scenario headless")
     r.add_argument("scenario", help="a scenario TOML file (or a catalog name)")
     r.add_argument("--controller", help="override the scenario's controller")
-    r.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="a controller parameter (a diagonal gain takes one number or a list)")
+    r.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a controller parameter (a diagonal gain takes one number or a list)",
+    )
     r.add_argument("--payload-mass", type=float, metavar="KG", help="the plant's true payload")
-    r.add_argument("--payload-estimate", type=float, metavar="KG",
-                   help="the payload the controller believes")
+    r.add_argument(
+        "--payload-estimate", type=float, metavar="KG", help="the payload the controller believes"
+    )
     r.add_argument("--duration", type=float, metavar="S")
     r.add_argument("--out", metavar="DIR", help="output folder (default runs/SCENARIO)")
     r.add_argument("--no-plot", action="store_true", help="skip plot.png")

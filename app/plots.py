@@ -67,8 +67,14 @@ def plot_trace(
         ax[3].legend(loc="upper right", fontsize=7)
         ax[3].set_ylabel("V")
     else:
-        ax[3].text(0.5, 0.5, "this law has no Lyapunov certificate", ha="center",
-                   va="center", transform=ax[3].transAxes)
+        ax[3].text(
+            0.5,
+            0.5,
+            "this law has no Lyapunov certificate",
+            ha="center",
+            va="center",
+            transform=ax[3].transAxes,
+        )
         ax[3].set_yticks([])
     # 5. controller signals
     if sig:

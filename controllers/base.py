@@ -220,9 +220,7 @@ def params_from_dict(params_cls: type, values: Mapping[str, Any], nv: int | None
             f"unknown parameter(s) {', '.join(map(repr, unknown))} for {params_cls.__qualname__};"
             f" valid: {', '.join(specs)}"
         )
-    clean = {
-        k: _coerce(k, v, specs[k], getattr(defaults, k), nv) for k, v in values.items()
-    }
+    clean = {k: _coerce(k, v, specs[k], getattr(defaults, k), nv) for k, v in values.items()}
     return dataclasses.replace(defaults, **clean)
 
 
@@ -282,7 +280,9 @@ def second_order_gains(params: Any, nv: int) -> tuple[np.ndarray, np.ndarray]:
     return joint_array(params.K_P, nv, "K_P"), joint_array(params.K_D, nv, "K_D")
 
 
-def error_lyapunov_matrix(Kp: np.ndarray, Kd: np.ndarray, Q: np.ndarray | None = None) -> np.ndarray:
+def error_lyapunov_matrix(
+    Kp: np.ndarray, Kd: np.ndarray, Q: np.ndarray | None = None
+) -> np.ndarray:
     """P > 0 solving AᵀP + PA = −Q for A = [[0, I], [−K_P, −K_D]] (Q defaults to I).  # (2n, 2n)"""
     n = Kp.size
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-np.diag(Kp), -np.diag(Kd)]])
@@ -394,6 +394,13 @@ class Controller:
     def describe(cls) -> dict[str, Any]:
         """Registry entry: everything a menu or the CLI needs to show this controller."""
         defaults = params_to_dict(cls.Params())
+
+        def spec_dict(s: ParamSpec) -> dict[str, Any]:
+            # JSON has no infinity: an open bound is written as null.
+            d = dataclasses.asdict(s)
+            d["bounds"] = [b if math.isfinite(b) else None for b in s.bounds]
+            return d
+
         return {
             "name": cls.name,
             "title": cls.title or cls.name,
@@ -403,7 +410,7 @@ class Controller:
             "guarantee": cls.guarantee,
             "reference": cls.reference,
             "params": {
-                k: {"default": defaults[k], **dataclasses.asdict(s)}
+                k: {"default": defaults[k], **spec_dict(s)}
                 for k, s in param_specs(cls.Params).items()
             },
         }
@@ -452,4 +459,3 @@ def get_controller_class(name: str) -> type[Controller]:
 def make_controller(name: str, model: RobotModel, params: Any = None) -> Controller:
     """Instantiate a registered controller with validated parameters."""
     return get_controller_class(name)(model, params)
-

@@ -24,7 +24,7 @@ from scenes.scenario import Scenario
 from scenes.trace import Trace
 
 
-def _f(x: float) -> float | None:
+def _f(x: Any) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
 
@@ -52,8 +52,14 @@ def compute_metrics(trace: Trace, scenario: Scenario) -> dict[str, Any]:
         "duration": float(trace.t[-1]) if n else 0.0,
     }
     if n == 0:
-        out.update(rms_error=None, final_error=None, max_abs_error=None, max_torque=None,
-                   settling_time=None, steady_state_error=None)
+        out.update(
+            rms_error=None,
+            final_error=None,
+            max_abs_error=None,
+            max_torque=None,
+            settling_time=None,
+            steady_state_error=None,
+        )
         return out
     e, en = trace.e, trace.e_norm
     tail = e[int(0.9 * n) :] if n >= 10 else e[-1:]

@@ -21,6 +21,7 @@ import copy
 import functools
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -343,7 +344,7 @@ class Robot:
         self.nominal = self.nominal.with_payload(payload)
 
 
-def _per_joint(name: str, value: float | np.ndarray, nv: int) -> np.ndarray:
+def _per_joint(name: str, value: float | Sequence[float] | np.ndarray, nv: int) -> np.ndarray:
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:
         a = np.full(nv, float(a))
@@ -359,9 +360,9 @@ def build_robot(
     *,
     payload_true: Payload = Payload(),  # noqa: B008 (frozen, immutable default)
     payload_believed: Payload = Payload(),  # noqa: B008
-    armature: float | np.ndarray = 0.0,
-    damping: float | np.ndarray = 0.0,
-    friction: float | np.ndarray = 0.0,
+    armature: float | Sequence[float] | np.ndarray = 0.0,
+    damping: float | Sequence[float] | np.ndarray = 0.0,
+    friction: float | Sequence[float] | np.ndarray = 0.0,
     gravity: bool = True,
     timestep: float = 0.001,
     integrator: str = "RK4",

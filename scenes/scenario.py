@@ -26,7 +26,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -154,7 +154,7 @@ class Scenario:
 # --------------------------------------------------------------------------- validation helpers
 
 
-@lru_cache(maxsize=None)
+@cache
 def _robot_info(name: str) -> tuple[int, tuple[float, ...], tuple[float, float, float]]:
     """(nv, q_home, ee position at home) of a catalog robot."""
     robot = robots.build_robot(name)
@@ -183,11 +183,19 @@ class _Table:
         return self.data.get(key, default)
 
     def fail(self, key: str, value: Any, expected: str) -> ScenarioError:
-        return ScenarioError(f"scenario field '{self._name(key)}': got {value!r}, expected {expected}")
+        return ScenarioError(
+            f"scenario field '{self._name(key)}': got {value!r}, expected {expected}"
+        )
 
     def number(
-        self, key: str, default: float, *, lo: float = -math.inf, hi: float = math.inf,
-        unit: str = "", strict_lo: bool = False,
+        self,
+        key: str,
+        default: float,
+        *,
+        lo: float = -math.inf,
+        hi: float = math.inf,
+        unit: str = "",
+        strict_lo: bool = False,
     ) -> float:
         v = self.raw(key, default)
         what = f"a number{' in ' + unit if unit else ''}"
@@ -222,7 +230,13 @@ class _Table:
         return v
 
     def vector(
-        self, key: str, default: Any, n: int, *, lo: float = -math.inf, unit: str = "",
+        self,
+        key: str,
+        default: Any,
+        n: int,
+        *,
+        lo: float = -math.inf,
+        unit: str = "",
         allow_scalar: bool = True,
     ) -> Any:
         """One number (if allowed: broadcast later) or a list of n finite numbers."""
@@ -309,7 +323,8 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
     if duration / physics.dt > MAX_PHYSICS_STEPS:
         raise ScenarioError(
             f"scenario fields 'duration'/'physics.dt': {duration:g} s at dt = {physics.dt:g} s is "
-            f"{duration / physics.dt:.3g} physics steps; at most {MAX_PHYSICS_STEPS:.0e} are allowed"
+            f"{duration / physics.dt:.3g} physics steps; at most {MAX_PHYSICS_STEPS:.0e} are "
+            "allowed"
         )
 
     co = top.table("control")
@@ -318,8 +333,12 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
         rate = co.number("rate", 0.0, lo=0.0, hi=1.0 / physics.dt, unit="Hz", strict_lo=True)
         ratio = (1.0 / rate) / physics.dt
         if abs(ratio - round(ratio)) > 1e-6:
-            raise co.fail("rate", rate, f"a rate whose period is a whole number of physics steps "
-                          f"(dt = {physics.dt:g} s), e.g. {1.0 / physics.dt / max(1, round(ratio)):g}")
+            raise co.fail(
+                "rate",
+                rate,
+                f"a rate whose period is a whole number of physics steps "
+                f"(dt = {physics.dt:g} s), e.g. {1.0 / physics.dt / max(1, round(ratio)):g}",
+            )
     delay = co.number("delay", 0.0, lo=0.0, hi=1.0, unit="s")
     period = physics.dt if rate is None else 1.0 / rate
     if abs(delay / period - round(delay / period)) > 1e-6:
@@ -386,7 +405,9 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
     except ValueError as ex:
         raise ScenarioError(f"scenario field 'controller.name': {ex}") from None
     if not isinstance(cparams, Mapping):
-        raise ScenarioError(f"scenario field 'controller.params': expected a table, got {cparams!r}")
+        raise ScenarioError(
+            f"scenario field 'controller.params': expected a table, got {cparams!r}"
+        )
     try:
         params_from_dict(ccls.Params, cparams, nv)
     except ParamError as ex:
@@ -403,8 +424,15 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
         pb = _payload(et.table("payload_believed")) if et.has("payload_believed") else None
         push = et.vector("push", None, nv, unit="N·m")
         push_t = (push,) * nv if isinstance(push, float) else push
-        events.append(Event(t=t_ev, payload_true=pt, payload_believed=pb, push=push_t,
-                            push_duration=et.number("push_duration", 0.05, lo=0.0, unit="s")))
+        events.append(
+            Event(
+                t=t_ev,
+                payload_true=pt,
+                payload_believed=pb,
+                push=push_t,
+                push_duration=et.number("push_duration", 0.05, lo=0.0, unit="s"),
+            )
+        )
         et.finish()
 
     me = top.table("metrics")
@@ -418,12 +446,27 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
     top.finish()
 
     return Scenario(
-        robot=robot, trajectory=traj, name=sc_name, title=title, description=description,
-        group=group, duration=duration, seed=seed, q0=q0, dq0=dq0,
-        controller=ControllerChoice(cname, dict(cparams)), payload_true=payload_true,
-        payload_believed=payload_believed, link_mass_scale=link_mass_scale, physics=physics,
-        control=control, limits=limits, noise=noise, disturbance=disturbance,
-        events=tuple(sorted(events, key=lambda e: e.t)), metrics=metrics,
+        robot=robot,
+        trajectory=traj,
+        name=sc_name,
+        title=title,
+        description=description,
+        group=group,
+        duration=duration,
+        seed=seed,
+        q0=q0,
+        dq0=dq0,
+        controller=ControllerChoice(cname, dict(cparams)),
+        payload_true=payload_true,
+        payload_believed=payload_believed,
+        link_mass_scale=link_mass_scale,
+        physics=physics,
+        control=control,
+        limits=limits,
+        noise=noise,
+        disturbance=disturbance,
+        events=tuple(sorted(events, key=lambda e: e.t)),
+        metrics=metrics,
     )
 
 
@@ -438,16 +481,23 @@ def _plain(v: Any) -> Any:
 def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
     """Plain data that :func:`scenario_from_dict` reads back to an equal Scenario."""
     d: dict[str, Any] = {
-        "name": sc.name, "title": sc.title, "description": sc.description, "group": sc.group,
-        "robot": sc.robot, "duration": sc.duration, "seed": sc.seed,
+        "name": sc.name,
+        "title": sc.title,
+        "description": sc.description,
+        "group": sc.group,
+        "robot": sc.robot,
+        "duration": sc.duration,
+        "seed": sc.seed,
     }
     ini = {k: list(v) for k, v in (("q", sc.q0), ("dq", sc.dq0)) if v is not None}
     if ini:
         d["initial"] = ini
     d["trajectory"] = sc.trajectory.to_dict()
     d["controller"] = {"name": sc.controller.name, "params": dict(sc.controller.params)}
-    d["payload"] = {"true": _payload_dict(sc.payload_true),
-                    "believed": _payload_dict(sc.payload_believed)}
+    d["payload"] = {
+        "true": _payload_dict(sc.payload_true),
+        "believed": _payload_dict(sc.payload_believed),
+    }
     d["model"] = {"link_mass_scale": sc.link_mass_scale}
     for key in ("physics", "control", "limits", "noise", "disturbance", "metrics"):
         table = {k: _plain(v) for k, v in dataclasses.asdict(getattr(sc, key)).items()}

@@ -100,6 +100,9 @@ class Simulation:
         self._pushes: list[tuple[float, np.ndarray]] = []  # (t_end, τ)
         self._meas: deque[State] = deque(maxlen=self.delay_steps + 1)
         self.tau = np.zeros(nv)
+        self._disturbed = sc.disturbance.type != "none"
+        self._vmax2 = sc.physics.max_velocity**2
+        self._badqacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         self.status = OK
         self.message = ""
         self.k = 0
@@ -209,22 +212,10 @@ class Simulation:
             self._meas.append(state)
             state = self._meas[0]
         ref = self.reference(t)
-        # control law
+        # control law and its certificate
         ctrl = self.controller
         try:
-            tau_cmd = np.asarray(ctrl.torque(state, ref), dtype=float)
-            if tau_cmd.shape != (nv,):
-                return self._fail(
-                    CONTROLLER_ERROR,
-                    f"controller {ctrl.name!r} returned a torque of shape {tau_cmd.shape}; "
-                    f"expected ({nv},)",
-                )
-            if not np.isfinite(tau_cmd).all():
-                return self._fail(
-                    DIVERGED,
-                    f"controller {ctrl.name!r} returned a non-finite torque at t = {t:.3f} s "
-                    "(the state or the gains make the law blow up); reset and lower the gains",
-                )
+            tau_cmd = ctrl.torque(state, ref)
             V, Vdot_bound = ctrl.lyapunov(state, ref, Truth(self.robot.truth, q, dq, self.B_damp))
             signals = ctrl.signals()
         except Exception as ex:
@@ -234,23 +225,41 @@ class Simulation:
                 f"controller {ctrl.name!r} raised {type(ex).__name__}: {ex} "
                 f"(at {where.filename.rsplit('/', 1)[-1]}:{where.lineno}, t = {t:.3f} s)",
             )
+        if type(tau_cmd) is not np.ndarray or tau_cmd.shape != (nv,) or tau_cmd.dtype != float:
+            tau_cmd = np.asarray(tau_cmd, dtype=float)
+            if tau_cmd.shape != (nv,):
+                return self._fail(
+                    CONTROLLER_ERROR,
+                    f"controller {ctrl.name!r} returned a torque of shape {tau_cmd.shape}; "
+                    f"expected ({nv},)",
+                )
+        if not math.isfinite(tau_cmd @ tau_cmd):
+            return self._fail(
+                DIVERGED,
+                f"controller {ctrl.name!r} returned a non-finite torque at t = {t:.3f} s "
+                "(the state or the gains make the law blow up); reset and lower the gains",
+            )
         if self.torque_mode == "clip":
             tau = np.clip(tau_cmd, -self.tau_limit, self.tau_limit)
         else:
             tau = tau_cmd
         self.tau = tau
-        # record
         self._record(t, q, dq, ref, tau_cmd, tau, V, Vdot_bound, signals)
-        # physics with the torque held
+        # physics, the torque held (zero-order hold)
         m = self.m
         d.ctrl[:] = tau
+        disturbed = self._disturbed or self._pushes
         for _ in range(self.n_sub):
-            if self.scenario.disturbance.type != "none" or self._pushes:
+            if disturbed:
                 dist = self._disturbance(float(d.time))
                 d.qfrc_applied[:] = 0.0 if dist is None else dist
             mujoco.mj_step(m, d)
         self.k += 1
-        return self._check_divergence()
+        # divergence: a cheap screen (NaN fails every comparison), the details only on failure
+        v = d.qvel
+        if not float(v @ v) <= self._vmax2 or self._badqacc.number > 0:
+            return self._check_divergence()
+        return True
 
     def _check_divergence(self) -> bool:
         d = self.d
@@ -269,7 +278,7 @@ class Simulation:
                 f"above the {vmax:g} rad/s limit (physics.max_velocity). Lower the gains or "
                 "raise the control rate, then reset.",
             )
-        if d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0:
+        if self._badqacc.number > 0:
             return self._fail(
                 DIVERGED,
                 f"simulation diverged at t = {d.time:.3f} s: MuJoCo reported a bad acceleration.",
@@ -304,19 +313,29 @@ class Simulation:
         self._record(t, q, dq, ref, self.tau, self.tau, V, bound, signals)
 
     def _record(
-        self, t: float, q: np.ndarray, dq: np.ndarray, ref: Reference, tau_cmd: np.ndarray,
-        tau: np.ndarray, V: float, bound: float, signals: dict[str, float],
+        self,
+        t: float,
+        q: np.ndarray,
+        dq: np.ndarray,
+        ref: Reference,
+        tau_cmd: np.ndarray,
+        tau: np.ndarray,
+        V: float,
+        bound: float,
+        signals: dict[str, float],
     ) -> None:
         """One trace row; the error is true (noise-free), in the reference's space."""
         if ref.q_d is not None:
-            self.trace.append(t, q, dq, ref, q - ref.q_d, dq - ref.dq_d, tau_cmd, tau, V, bound,
-                              signals, None)
+            self.trace.append(
+                t, q, dq, ref, q - ref.q_d, dq - ref.dq_d, tau_cmd, tau, V, bound, signals, None
+            )
             return
         truth = self.robot.truth
         X, _ = truth.ee_pose(q)
         dX = truth.J(q)[:3] @ dq
-        self.trace.append(t, q, dq, ref, X - ref.X_d, dX - ref.dX_d, tau_cmd, tau, V, bound,
-                          signals, X)
+        self.trace.append(
+            t, q, dq, ref, X - ref.X_d, dX - ref.dX_d, tau_cmd, tau, V, bound, signals, X
+        )
 
 
 def run_scenario(

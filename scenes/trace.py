@@ -22,6 +22,7 @@ _VEC = ("q", "dq", "q_d", "dq_d", "ddq_d", "tau_cmd", "tau")
 _TASK = ("X", "X_d", "dX_d", "ddX_d")
 _ERR = ("e", "de")
 _SCALAR = ("t", "V", "Vdot_bound")
+_WINDOW = 5  # control periods each side for the relative slack of violations()
 
 
 class Trace:
@@ -155,20 +156,36 @@ class Trace:
             return np.full(V.size, np.nan)
         return np.gradient(V, t, edge_order=2)
 
-    def violations(self, rtol: float = 0.01) -> np.ndarray:
-        """Samples where the numerical V̇ exceeds the bound by more than ``rtol`` × max |bound|.
+    def violations(self, rtol: float = 0.05, floor: float = 1e-6) -> np.ndarray:
+        """Samples where V rose faster than the theorem's bound on V̇ allows.
 
-        The slack covers the error of numerical differentiation and of the zero-order hold
-        (both vanish as the control period shrinks); it is scaled by the run's largest |V̇ bound|
-        so it is unit-free. Samples without a certificate (NaN) never count.
+        Checked in integrated form, one control period at a time: the step from sample k to
+        k + 1 violates the bound when ΔV_k − ∫ bound dt (trapezoid) exceeds
+        ``rtol`` × (|ΔV| + |∫ bound dt|) (largest within ±5 periods) + ``floor`` × max(1, max V)
+        × Δt. The relative slack covers the zero-order hold and the quadrature error when the
+        state moves fast within a period (right after a set-point step); the floor, a rate of
+        1e-6 of V's scale per second, hides the zero-order-hold residue that a continuous-time
+        theorem ignores. Samples without a certificate (NaN)
+        never count.
         """
-        Vd, bound = self.Vdot, self.Vdot_bound
-        finite = np.isfinite(Vd) & np.isfinite(bound)
+        V, bound, t = self.V, self.Vdot_bound, self.t
+        out = np.zeros(V.size, dtype=bool)
+        if V.size < 2:
+            return out
+        dV = np.diff(V)
+        dt = np.diff(t)
+        ib = 0.5 * (bound[1:] + bound[:-1]) * dt
+        finite = np.isfinite(dV) & np.isfinite(ib)
         if not finite.any():
-            return np.zeros(Vd.size, dtype=bool)
-        scale = float(np.max(np.abs(bound[finite]))) or 1.0
-        out = np.zeros(Vd.size, dtype=bool)
-        out[finite] = Vd[finite] - bound[finite] > rtol * scale + 1e-12
+            return out
+        scale = max(1.0, float(np.max(np.abs(V[np.isfinite(V)]))))
+        excess = np.where(finite, dV - ib, 0.0)
+        mag = np.where(finite, np.abs(dV) + np.abs(ib), 0.0)
+        w = _WINDOW
+        padded = np.pad(mag, w, mode="edge")
+        local = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1).max(axis=1)
+        slack = rtol * local + floor * scale * dt
+        out[:-1] = finite & (excess > slack)
         return out
 
     # ------------------------------------------------------------------ export
