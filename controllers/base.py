@@ -375,7 +375,12 @@ class Controller:
         return _NAN_PAIR
 
     def signals(self) -> dict[str, float]:
-        """The controller's own scalar signals for the trace (name → value)."""
+        """The controller's own scalar signals for the trace (name → value).
+
+        Called once per control step *after* ``torque`` and ``lyapunov``, so a law may report
+        quantities it computed there, including true ones it saw in ``truth`` (θ, ‖η‖).
+        Keep the set of names fixed during a run; values are floats (NaN when undefined).
+        """
         return _NO_SIGNALS
 
     def signal_names(self) -> tuple[str, ...]:
