@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 
-def bench_scenario(robot: str) -> Any:
+def bench_scenario(robot: str, integrator: str = "Euler") -> Any:
     from scenes.scenario import scenario_from_dict
 
     return scenario_from_dict(
@@ -24,7 +24,7 @@ def bench_scenario(robot: str) -> Any:
             "name": f"bench_{robot}",
             "robot": robot,
             "duration": 3600.0,
-            "physics": {"dt": 0.001, "integrator": "Euler"},
+            "physics": {"dt": 0.001, "integrator": integrator},
             "trajectory": {"type": "sinusoid", "amplitude": 0.3, "frequency": 0.5},
             "controller": {"name": "computed_torque"},
         }
@@ -41,10 +41,10 @@ def _best(fn: Any, steps: int, repeats: int = 3) -> float:
     return best
 
 
-def measure(robot: str = "ur5", steps: int = 5000) -> dict[str, float]:
+def measure(robot: str = "ur5", steps: int = 5000, integrator: str = "Euler") -> dict[str, float]:
     from scenes.simulation import Simulation
 
-    sc = bench_scenario(robot)
+    sc = bench_scenario(robot, integrator)
     sim = Simulation(sc)
     m, d = sim.m, mujoco.MjData(sim.m)
     pm = sim.robot.nominal.model
@@ -88,10 +88,11 @@ def measure(robot: str = "ur5", steps: int = 5000) -> dict[str, float]:
 
 
 def run_bench(robot: str = "ur5", steps: int = 5000) -> str:
-    r = measure(robot, steps)
-    return "\n".join(
-        [
-            f"motionlab bench — {robot}, computed torque, 1 kHz control and physics (Euler)",
+    lines = [f"motionlab bench — {robot}, computed torque, 1 kHz control and physics"]
+    for integrator in ("Euler", "RK4"):
+        r = measure(robot, steps, integrator)
+        lines += [
+            f"  [{integrator}{' (the scenarios default)' if integrator == 'RK4' else ''}]",
             f"  bare mj_step              {r['mj_step_us']:8.2f} µs",
             f"  bare pin.rnea             {r['rnea_us']:8.2f} µs",
             f"  bare rnea + mj_step       {r['bare_us']:8.2f} µs   (the calls one loop step makes)",
@@ -99,4 +100,4 @@ def run_bench(robot: str = "ur5", steps: int = 5000) -> str:
             f"  ratio loop / bare         {r['ratio']:8.2f} ×   (target ≤ 3)",
             f"  real-time factor          {r['real_time_factor']:8.1f} ×",
         ]
-    )
+    return "\n".join(lines)

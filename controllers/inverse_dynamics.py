@@ -102,6 +102,7 @@ class ComputedTorque(Controller):
         self._Kp, self._Kd = second_order_gains(self.params, self.nv)  # (nv,), (nv,)
         self._P = error_lyapunov_matrix(self._Kp, self._Kd)  # (2nv, 2nv), Q = I
         self._zero = np.zeros(self.nv)
+        self._x = np.zeros(2 * self.nv)
         self._drop = bool(self.params.drop_coriolis)
 
     def torque(self, state: State, ref: Reference) -> np.ndarray:
@@ -113,5 +114,7 @@ class ComputedTorque(Controller):
 
     def lyapunov(self, state: State, ref: Reference, truth: Truth) -> tuple[float, float]:
         q_d, dq_d, _ = joint_reference(self, ref)
-        x = np.concatenate([truth.q - q_d, truth.dq - dq_d])  # (2nv,)
-        return float(x @ self._P @ x), float(-(x @ x))
+        x, n = self._x, self.nv  # x = [e; ė] with the true state, (2nv,), reused buffer
+        np.subtract(truth.q, q_d, out=x[:n])
+        np.subtract(truth.dq, dq_d, out=x[n:])
+        return float(np.dot(x, np.dot(self._P, x))), -float(np.dot(x, x))

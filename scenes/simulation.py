@@ -103,6 +103,10 @@ class Simulation:
         self._disturbed = sc.disturbance.type != "none"
         self._vmax2 = sc.physics.max_velocity**2
         self._badqacc = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+        self._joint_ref = self.trajectory.space == "joint"
+        self._noisy = sc.noise.q_std > 0 or sc.noise.dq_std > 0
+        self._shape = (nv,)
+        self._truth = Truth(self.robot.truth, d.qpos.copy(), d.qvel.copy(), self.B_damp)
         self.status = OK
         self.message = ""
         self.k = 0
@@ -201,22 +205,26 @@ class Simulation:
             self._apply_events(t)
         # measurement
         q, dq = d.qpos.copy(), d.qvel.copy()
-        qm, dqm = q, dq
-        noise = self.scenario.noise
-        if noise.q_std > 0:
-            qm = q + self.rng.normal(0.0, noise.q_std, nv)
-        if noise.dq_std > 0:
-            dqm = dq + self.rng.normal(0.0, noise.dq_std, nv)
-        state = State(t, qm, dqm, d.qacc.copy())
+        if self._noisy:
+            noise = self.scenario.noise
+            qm = q + self.rng.normal(0.0, noise.q_std, nv) if noise.q_std > 0 else q
+            dqm = dq + self.rng.normal(0.0, noise.dq_std, nv) if noise.dq_std > 0 else dq
+            state = State(t, qm, dqm, d.qacc.copy())
+        else:
+            state = State(t, q, dq, d.qacc.copy())
         if self.delay_steps:
             self._meas.append(state)
             state = self._meas[0]
-        ref = self.reference(t)
+        r0, r1, r2 = self.trajectory(t)
+        joint_ref = self._joint_ref
+        ref = Reference(r0, r1, r2) if joint_ref else Reference(X_d=r0, dX_d=r1, ddX_d=r2)
+        truth = self._truth  # reused: the true state, for the certificate only
+        truth.model, truth.q, truth.dq = self.robot.truth, q, dq
         # control law and its certificate
         ctrl = self.controller
         try:
             tau_cmd = ctrl.torque(state, ref)
-            V, Vdot_bound = ctrl.lyapunov(state, ref, Truth(self.robot.truth, q, dq, self.B_damp))
+            V, Vdot_bound = ctrl.lyapunov(state, ref, truth)
             signals = ctrl.signals()
         except Exception as ex:
             where = traceback.extract_tb(ex.__traceback__)[-1]
@@ -225,9 +233,9 @@ class Simulation:
                 f"controller {ctrl.name!r} raised {type(ex).__name__}: {ex} "
                 f"(at {where.filename.rsplit('/', 1)[-1]}:{where.lineno}, t = {t:.3f} s)",
             )
-        if type(tau_cmd) is not np.ndarray or tau_cmd.shape != (nv,) or tau_cmd.dtype != float:
+        if type(tau_cmd) is not np.ndarray or tau_cmd.shape != self._shape:
             tau_cmd = np.asarray(tau_cmd, dtype=float)
-            if tau_cmd.shape != (nv,):
+            if tau_cmd.shape != self._shape:
                 return self._fail(
                     CONTROLLER_ERROR,
                     f"controller {ctrl.name!r} returned a torque of shape {tau_cmd.shape}; "
@@ -244,7 +252,10 @@ class Simulation:
         else:
             tau = tau_cmd
         self.tau = tau
-        self._record(t, q, dq, ref, tau_cmd, tau, V, Vdot_bound, signals)
+        if joint_ref:
+            self.trace.append(t, q, dq, ref, None, None, tau_cmd, tau, V, Vdot_bound, signals)
+        else:
+            self._record(t, q, dq, ref, tau_cmd, tau, V, Vdot_bound, signals)
         # physics, the torque held (zero-order hold)
         m = self.m
         d.ctrl[:] = tau

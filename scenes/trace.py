@@ -51,9 +51,9 @@ class Trace:
             self._buf[k] = np.full(self._cap, np.nan)
         for k in _VEC:
             self._buf[k] = np.full((self._cap, nv), np.nan)
-        for k in _ERR:
-            self._buf[k] = np.full((self._cap, self.ne), np.nan)
-        if error_space == "task":
+        if error_space == "task":  # joint space: e = q − q_d, ė = q̇ − q̇_d, computed on read
+            for k in _ERR:
+                self._buf[k] = np.full((self._cap, self.ne), np.nan)
             for k in _TASK:
                 self._buf[k] = np.full((self._cap, 3), np.nan)
         self.signal_names: list[str] = []
@@ -91,8 +91,8 @@ class Trace:
         q: np.ndarray,
         dq: np.ndarray,
         ref: Reference,
-        e: np.ndarray,
-        de: np.ndarray,
+        e: np.ndarray | None,
+        de: np.ndarray | None,
         tau_cmd: np.ndarray,
         tau: np.ndarray,
         V: float,
@@ -106,8 +106,6 @@ class Trace:
         b["t"][i] = t
         b["q"][i] = q
         b["dq"][i] = dq
-        b["e"][i] = e
-        b["de"][i] = de
         b["tau_cmd"][i] = tau_cmd
         b["tau"][i] = tau
         b["V"][i] = V
@@ -117,6 +115,8 @@ class Trace:
             b["dq_d"][i] = ref.dq_d
             b["ddq_d"][i] = ref.ddq_d
         elif "X_d" in b:
+            b["e"][i] = e
+            b["de"][i] = de
             b["X"][i] = X
             b["X_d"][i] = ref.X_d
             b["dX_d"][i] = ref.dX_d
@@ -139,6 +139,19 @@ class Trace:
         if buf is not None and name in buf:
             return buf[name][: self._n]
         raise AttributeError(name)
+
+    @property
+    def e(self) -> np.ndarray:
+        """(N, ne) tracking error: q − q_d (joint reference) or X − X_d (task reference)."""
+        if self.error_space == "joint":
+            return self.q - self.q_d
+        return self._buf["e"][: self._n]
+
+    @property
+    def de(self) -> np.ndarray:
+        if self.error_space == "joint":
+            return self.dq - self.dq_d
+        return self._buf["de"][: self._n]
 
     @property
     def signals(self) -> dict[str, np.ndarray]:
