@@ -47,7 +47,9 @@ def plot_trace(
     # 2. error
     unit = "rad" if trace.error_space == "joint" else "m"
     en = trace.e_norm
-    ax[1].semilogy(t, np.maximum(en, 1e-12), color="k", lw=1.2)
+    top = float(np.nanmax(en)) if np.isfinite(en).any() and np.nanmax(en) > 0 else 1.0
+    ax[1].semilogy(t, np.maximum(en, top * 1e-6), color="k", lw=1.2)
+    ax[1].set_ylim(top * 1e-6, top * 2)
     ax[1].set_ylabel(f"‖e‖ [{unit}]")
     # 3. torque
     for j in range(trace.nv):
