@@ -303,6 +303,10 @@ class Simulation:
         for _ in range(n):
             if not self.step():
                 break
+        return self.finish()
+
+    def finish(self) -> Trace:
+        """End a run stepped by hand (the lab): record the final sample as ``run`` does."""
         if self.status == OK:
             # the final sample, at t = T
             self._record_final()
