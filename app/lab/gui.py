@@ -1,0 +1,257 @@
+"""Control panels generated from schemas: a controller's Params and a trajectory's fields.
+
+Nothing here knows a particular controller: :class:`ParamPanel` reads ``Controller.describe()``
+(unit, help, slider range, bounds, per-joint, choices of every field) and makes one widget per
+field: a dropdown for choices, a checkbox for a switch, a slider for a number (a number box for
+log-scale ones), and for a per-joint gain either one slider for all joints or one per joint.
+With ``gain_form`` the panel shows ω, ζ or K_P, K_D, whichever form is active. Every label
+carries the symbol and unit; the hover hint says what the symbol means.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from controllers.base import Controller
+from scenes.trajectories import TRAJECTORIES
+
+GREEK = {
+    "alpha": "α", "beta": "β", "gamma": "γ", "Gamma": "Γ", "delta": "δ", "epsilon": "ε",
+    "eps": "ε", "zeta": "ζ", "eta": "η", "theta": "θ", "lambda": "λ", "Lambda": "Λ", "lam": "λ",
+    "mu": "μ", "rho": "ρ", "sigma": "σ", "tau": "τ", "phi": "φ", "Phi": "Φ", "omega": "ω",
+    "Omega": "Ω", "Pi": "Π",
+}  # fmt: skip
+FORM_FIELDS = {"omega_zeta": ("omega", "zeta"), "raw": ("K_P", "K_D")}
+
+
+def user(fn: Callable[[Any], None]) -> Callable[[Any], None]:
+    """A GUI callback that ignores the server's own assignments (viser calls callbacks for
+    those too, with ``event.client`` None): only what the student did reaches ``fn``."""
+
+    def cb(event: Any) -> None:
+        if getattr(event, "client", None) is not None:
+            fn(event)
+
+    return cb
+
+
+def symbol(name: str) -> str:
+    """Display symbol of a parameter name: ``omega`` → ω, ``gamma1`` → γ1, ``K_P`` → K_P."""
+    head = name.rstrip("0123456789")
+    tail = name[len(head) :]
+    if head in GREEK:
+        return GREEK[head] + tail
+    parts = name.split("_")
+    if parts[0] in GREEK:
+        return "_".join([GREEK[parts[0]], *parts[1:]])
+    return name
+
+
+def label(name: str, unit: str, joint: int | None = None) -> str:
+    """Widget label: symbol (joint number) and unit, e.g. ``K_D2 [N·m·s/rad]``."""
+    s = symbol(name) + ("" if joint is None else str(joint + 1))
+    return f"{s} [{unit}]" if unit else s
+
+
+def hint(name: str, help: str, unit: str) -> str:
+    """Hover text: ``K_D — derivative gain (...), N·m·s/rad``."""
+    return f"{symbol(name)} — {help or name}" + (f", {unit}" if unit else "")
+
+
+def nice_step(lo: float, hi: float) -> float:
+    """A 1-2-5 step giving about 100 slider positions over [lo, hi]."""
+    span = max(hi - lo, 1e-12) / 100.0
+    p = 10.0 ** math.floor(math.log10(span))
+    for m in (1.0, 2.0, 5.0, 10.0):
+        if m * p >= span:
+            return m * p
+    return 10.0 * p
+
+
+class ParamPanel:
+    """Widgets for one controller's parameters, in the current GUI container.
+
+    ``on_change(name, value)`` is called with a plain value (a tuple for per-joint values)
+    when the student moves a widget; it may raise ValueError, whose message ``on_error``
+    shows.
+    """
+
+    def __init__(
+        self,
+        gui: Any,
+        cls: type[Controller],
+        nv: int,
+        values: dict[str, Any],
+        on_change: Callable[[str, Any], None],
+        on_error: Callable[[str], None],
+        prefix: str = "",
+    ) -> None:
+        self.gui, self.cls, self.nv = gui, cls, nv
+        self.on_change, self.on_error = on_change, on_error
+        self.desc = cls.describe()
+        self.params: dict[str, dict[str, Any]] = self.desc["params"]
+        self.values = {k: values.get(k, p["default"]) for k, p in self.params.items()}
+        self.handles: dict[str, list[Any]] = {}  # name -> [all-joints widget, per-joint ...]
+        self.per_joint_box: Any = None
+        per_joint_now = any(
+            isinstance(self.values[k], list | tuple)
+            for k, p in self.params.items()
+            if p["per_joint"]
+        )
+        if any(p["per_joint"] for p in self.params.values()) and nv > 1:
+            self.per_joint_box = gui.add_checkbox(
+                f"{prefix}gains per joint",
+                per_joint_now,
+                hint="on: one slider per joint; off: one value for all joints",
+            )
+            self.per_joint_box.on_update(user(lambda _: self._sync_visibility()))
+        for name, p in self.params.items():
+            self.handles[name] = self._widgets(name, p)
+        self._sync_visibility()
+
+    # ------------------------------------------------------------------ building
+    def _widgets(self, name: str, p: dict[str, Any]) -> list[Any]:
+        gui, v = self.gui, self.values[name]
+        unit, h = p["unit"], hint(name, p["help"], p["unit"])
+        if p["choices"]:
+            w = gui.add_dropdown(label(name, ""), tuple(p["choices"]), initial_value=v, hint=h)
+            w.on_update(user(lambda e, n=name: self._changed(n, e.target.value)))
+            return [w]
+        if isinstance(p["default"], bool):
+            w = gui.add_checkbox(label(name, ""), bool(v), hint=h)
+            w.on_update(user(lambda e, n=name: self._changed(n, bool(e.target.value))))
+            return [w]
+        if isinstance(p["default"], int) and not p["per_joint"]:
+            w = gui.add_number(label(name, unit), int(v), step=1, hint=h)
+            w.on_update(user(lambda e, n=name: self._changed(n, int(e.target.value))))
+            return [w]
+        vals = (
+            list(v)
+            if isinstance(v, list | tuple)
+            else [float(v)] * (self.nv if p["per_joint"] else 1)
+        )
+        first = self._number(name, p, None, float(vals[0]), h)
+        first.on_update(user(lambda e, n=name: self._changed(n, float(e.target.value))))
+        out = [first]
+        if p["per_joint"] and self.nv > 1:
+            for j in range(self.nv):
+                w = self._number(name, p, j, float(vals[j]), h)
+                w.on_update(user(lambda e, n=name: self._per_joint_changed(n)))
+                out.append(w)
+        return out
+
+    def _number(self, name: str, p: dict[str, Any], joint: int | None, v: float, h: str) -> Any:
+        lo, hi = (float(x) for x in p["slider"])
+        b_lo, b_hi = (
+            -math.inf if p["bounds"][0] is None else p["bounds"][0],
+            math.inf if p["bounds"][1] is None else p["bounds"][1],
+        )
+        lo, hi = min(lo, v), max(hi, v)
+        text = label(name, p["unit"], joint)
+        if p["log"] or hi <= lo:
+            return self.gui.add_number(
+                text,
+                v,
+                min=None if math.isinf(b_lo) else b_lo,
+                max=None if math.isinf(b_hi) else b_hi,
+                hint=h,
+            )
+        step = float(p["step"]) if p["step"] else nice_step(lo, hi)
+        return self.gui.add_slider(text, min=lo, max=hi, step=step, initial_value=v, hint=h)
+
+    # ------------------------------------------------------------------ events
+    def _changed(self, name: str, value: Any) -> None:
+        try:
+            self.on_change(name, value)
+        except ValueError as ex:
+            self.on_error(str(ex))
+            return
+        self.values[name] = value
+        hs = self.handles[name]
+        if len(hs) > 1 and not isinstance(value, tuple):
+            for w in hs[1:]:  # keep the per-joint sliders in step with the "all" slider
+                w.value = value
+        if name == "gain_form":
+            self._sync_visibility()
+
+    def _per_joint_changed(self, name: str) -> None:
+        values = tuple(float(w.value) for w in self.handles[name][1:])
+        self._changed(name, values)
+
+    def _sync_visibility(self) -> None:
+        per_joint = bool(self.per_joint_box.value) if self.per_joint_box is not None else False
+        form = self.values.get("gain_form")
+        hidden: set[str] = set()
+        if isinstance(form, str) and form in FORM_FIELDS:
+            for f, names in FORM_FIELDS.items():
+                if f != form:
+                    hidden.update(names)
+        for name, hs in self.handles.items():
+            show = name not in hidden
+            if len(hs) == 1:
+                hs[0].visible = show
+                continue
+            hs[0].visible = show and not per_joint
+            for w in hs[1:]:
+                w.visible = show and per_joint
+
+    def remove(self) -> None:
+        for hs in self.handles.values():
+            for w in hs:
+                w.remove()
+        if self.per_joint_box is not None:
+            self.per_joint_box.remove()
+        self.handles.clear()
+
+
+# --------------------------------------------------------------------------- trajectories
+
+
+def trajectory_fields(kind: str) -> list[dataclasses.Field[Any]]:
+    """The editable fields of a trajectory kind (its schema: shape, unit, help)."""
+    return [f for f in dataclasses.fields(TRAJECTORIES[kind]) if f.init]
+
+
+def format_value(v: Any) -> str:
+    """A field value as text: ``0.5`` or ``0.5, 0.2`` or rows ``a, b; c, d``."""
+    if v is None:
+        return ""
+    if isinstance(v, list | tuple):
+        if v and isinstance(v[0], list | tuple):
+            return "; ".join(format_value(r) for r in v)
+        if len(set(v)) == 1:
+            return f"{v[0]:g}"
+        return ", ".join(f"{x:g}" for x in v)
+    return f"{v:g}" if isinstance(v, float | int) else str(v)
+
+
+def parse_value(text: str, shape: str, where: str) -> Any:
+    """Text → a number, a list, or rows of numbers (``;`` between rows) for ``mat`` fields."""
+    text = text.strip()
+    try:
+        if shape == "mat":
+            rows = [[float(x) for x in r.replace(",", " ").split()] for r in text.split(";")]
+            return [r[0] if len(r) == 1 else r for r in rows] if len(rows) > 1 else rows[0]
+        nums = [float(x) for x in text.replace(",", " ").split()]
+    except ValueError:
+        raise ValueError(f"{where}: expected numbers separated by commas, got {text!r}") from None
+    if not nums:
+        raise ValueError(f"{where}: expected a number")
+    return nums[0] if shape == "scalar" or len(nums) == 1 else nums
+
+
+def trajectory_from_texts(kind: str, texts: dict[str, str]) -> dict[str, Any]:
+    """A trajectory table from the editor's texts (empty text: the field's default)."""
+    d: dict[str, Any] = {"type": kind}
+    for f in trajectory_fields(kind):
+        t = texts.get(f.name, "").strip()
+        if t:
+            d[f.name] = parse_value(t, f.metadata["shape"], f"{kind}.{f.name}")
+    return d
+
+
+def trajectory_kinds(space: str) -> Sequence[str]:
+    return [k for k, c in TRAJECTORIES.items() if c.space == space]

@@ -1,0 +1,227 @@
+"""Rolling live plots (uPlot) of a session: V(t), the tracking error, torques, the law's signals.
+
+Each plot shows the last ``window`` seconds of the trace, thinned to at most ``max_points`` per
+series. The V(t) plot marks the samples where V rose faster than the theorem's bound on V̇
+allows (``Trace.violations``) as large vermillion points; a law without a certificate shows no
+V. With compare mode on, the second controller's curves (orange) lie over the first (blue).
+Colours: the Okabe–Ito palette, safe for the common colour-vision deficiencies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from scenes.trace import Trace
+
+# Okabe & Ito (2008): distinguishable with protanopia, deuteranopia and tritanopia.
+OKABE_ITO = {
+    "blue": "#0072B2",
+    "orange": "#E69F00",
+    "sky": "#56B4E9",
+    "green": "#009E73",
+    "yellow": "#F0E442",
+    "vermillion": "#D55E00",
+    "purple": "#CC79A7",
+    "black": "#000000",
+}
+SLOT_COLOR = {"a": OKABE_ITO["blue"], "b": OKABE_ITO["orange"]}
+JOINT_COLORS = [OKABE_ITO[k] for k in ("sky", "green", "purple", "vermillion", "yellow", "black")]
+FONT = "16px sans-serif"
+LABEL_FONT = "bold 16px sans-serif"
+
+
+def window_indices(t: np.ndarray, window: float, max_points: int) -> np.ndarray:
+    """Indices of the samples in the last ``window`` s, every k-th so at most ``max_points``."""
+    n = t.size
+    if n == 0:
+        return np.zeros(0, dtype=int)
+    i0 = int(np.searchsorted(t, t[-1] - window, side="left"))
+    step = max(1, math.ceil((n - i0) / max_points))
+    idx = np.arange(n - 1, i0 - 1, -step)[::-1]  # always keep the newest sample
+    return idx
+
+
+def violation_marks(trace: Trace, idx: np.ndarray) -> np.ndarray:
+    """V at the shown samples whose step violates the V̇ bound (NaN elsewhere).
+
+    A thinned sample carries a mark when any step since the previous shown sample violated it,
+    so no violation disappears in the thinning.
+    """
+    V = trace.V
+    out = np.full(idx.size, np.nan)
+    if idx.size == 0 or V.size < 2:
+        return out
+    bad = trace.violations()
+    if not bad.any():
+        return out
+    c = np.concatenate(([0], np.cumsum(bad)))  # c[k] = number of violations before sample k
+    prev = np.concatenate(([max(idx[0] - 1, 0)], idx[:-1]))
+    hit = c[idx + 1] - c[prev + 1] > 0
+    hit[0] = bool(bad[idx[0]])
+    out[hit] = V[idx][hit]
+    return out
+
+
+@dataclass
+class Series:
+    label: str
+    values: np.ndarray
+    color: str
+    width: float = 2.5
+    dash: tuple[int, ...] | None = None
+    points_only: bool = False
+
+
+def _series_config(s: Series) -> dict[str, Any]:
+    cfg: dict[str, Any] = {"label": s.label, "stroke": s.color, "width": s.width}
+    if s.dash:
+        cfg["dash"] = list(s.dash)
+    if s.points_only:
+        cfg.update(
+            {"width": 0, "points": {"show": True, "size": 12, "fill": s.color, "stroke": s.color}}
+        )
+    else:
+        cfg["points"] = {"show": False}
+    return cfg
+
+
+def plot_data(
+    kind: str,
+    traces: dict[str, Trace],
+    *,
+    window: float = 10.0,
+    max_points: int = 300,
+    tau_limit: np.ndarray | None = None,
+) -> tuple[np.ndarray, list[Series]]:
+    """(x, series) of one plot from the traces of slot "a" (and "b").
+
+    kind: "V" (V and violation marks), "error" (‖e‖ per slot and e_i of slot a), "torque"
+    (τ_i of slot a with ±limits), "signals" (every controller signal of each slot).
+    """
+    a = traces["a"]
+    idx = window_indices(a.t, window, max_points)
+    x = a.t[idx]
+    out: list[Series] = []
+
+    def take(tr: Trace, arr: np.ndarray) -> np.ndarray:
+        """Values of another trace at slot a's shown times (NaN where it has none)."""
+        if tr is a:
+            return arr[idx]
+        tb = tr.t
+        if tb.size == 0 or x.size == 0:
+            return np.full(x.size, np.nan)
+        j = np.clip(np.searchsorted(tb, x - 1e-9), 0, tb.size - 1)
+        v = np.array(arr[j], dtype=float)
+        v[np.abs(tb[j] - x) > 0.5 * a.dt + 1e-9] = np.nan
+        return v
+
+    for slot, tr in traces.items():
+        name = "A" if slot == "a" else "B"
+        if kind == "V":
+            out.append(Series(f"V {name}", take(tr, tr.V), SLOT_COLOR[slot], width=3))
+            if slot == "a":
+                out.append(
+                    Series(
+                        "V̇ bound violated (A)",
+                        violation_marks(a, idx),
+                        OKABE_ITO["vermillion"],
+                        points_only=True,
+                    )
+                )
+        elif kind == "error":
+            out.append(Series(f"‖e‖ {name}", take(tr, tr.e_norm), SLOT_COLOR[slot], width=3))
+        elif kind == "signals":
+            for k, (sname, vals) in enumerate(tr.signals.items()):
+                color = JOINT_COLORS[k % len(JOINT_COLORS)] if slot == "a" else SLOT_COLOR["b"]
+                out.append(
+                    Series(
+                        f"{sname} {name}",
+                        take(tr, vals),
+                        color,
+                        width=2,
+                        dash=None if slot == "a" else (6, 4),
+                    )
+                )
+    if kind == "error":
+        for j in range(a.e.shape[1]):
+            out.append(Series(f"e{j + 1} A", a.e[idx, j], JOINT_COLORS[j % 6], width=1.5))
+    if kind == "torque":
+        for j in range(a.nv):
+            out.append(Series(f"τ{j + 1} A", a.tau[idx, j], JOINT_COLORS[j % 6], width=2))
+        if tau_limit is not None:
+            lim = float(np.max(tau_limit))
+            out.append(Series("+limit", np.full(idx.size, lim), OKABE_ITO["black"], 1.5, (8, 6)))
+            out.append(Series("−limit", np.full(idx.size, -lim), OKABE_ITO["black"], 1.5, (8, 6)))
+    return x, out
+
+
+PLOT_TITLES = {
+    "V": ("Lyapunov function V(t)", "V"),
+    "error": ("Tracking error", "e"),
+    "torque": ("Joint torques τ (applied)", "τ [N·m]"),
+    "signals": ("The controller's own signals", "value"),
+}
+
+
+class RollingPlots:
+    """The four live plots of a tab, inside the current viser GUI container."""
+
+    KINDS = ("V", "error", "torque", "signals")
+
+    def __init__(self, gui: Any, container: Any, height: int = 260) -> None:
+        self.gui = gui
+        self.container = container
+        self.height = height
+        self.handles: dict[str, Any] = {}
+        self.layout: dict[str, tuple[str, ...]] = {}
+        self.units: dict[str, str] = {}
+        self.updates = 0
+
+    def _axes(self, kind: str, unit: str) -> tuple[dict[str, Any], ...]:
+        ylabel = PLOT_TITLES[kind][1] + (f" [{unit}]" if unit else "")
+        common = {"font": FONT, "labelFont": LABEL_FONT, "stroke": "#222", "size": 60}
+        return (
+            {**common, "label": "t [s]", "labelSize": 28},
+            {**common, "label": ylabel, "labelSize": 28, "size": 70},
+        )
+
+    def update(self, kind: str, x: np.ndarray, series: list[Series], unit: str = "") -> None:
+        """Show new data; the plot is (re)created when its set of series changes."""
+        labels = tuple(s.label for s in series)
+        data = (x.astype(np.float64), *[s.values.astype(np.float64) for s in series])
+        if not series:
+            data = (x.astype(np.float64), np.full(x.size, np.nan))
+        h = self.handles.get(kind)
+        if h is None or self.layout.get(kind) != labels or self.units.get(kind) != unit:
+            if h is not None:
+                h.remove()
+            with self.container:
+                self.handles[kind] = self._add(kind, data, series, unit)
+            self.layout[kind] = labels
+            self.units[kind] = unit
+        else:
+            h.data = data
+        self.updates += 1
+
+    def _add(self, kind: str, data: tuple[np.ndarray, ...], series: list[Series], unit: str) -> Any:
+        cfgs = [_series_config(s) for s in series] or [{"label": "(none)", "stroke": "#999"}]
+        return self.gui.add_uplot(
+            data=data,
+            series=({"label": "t [s]"}, *cfgs),
+            title=PLOT_TITLES[kind][0],
+            scales={"x": {"time": False}, "y": {"auto": True}},
+            axes=self._axes(kind, unit),
+            legend={"show": True, "live": True},
+            height=self.height,
+            order=10 + self.KINDS.index(kind),
+        )
+
+    def clear(self) -> None:
+        for h in self.handles.values():
+            h.remove()
+        self.handles.clear()
+        self.layout.clear()

@@ -1,0 +1,258 @@
+"""The arm in 3-D: Pinocchio's visual model of the robot's URDF, drawn with viser.
+
+The meshes come from ``pin.buildGeomFromUrdfString`` (coal reads STL and COLLADA through
+assimp), the same URDF the plant and the controllers read, so the picture is the plant's
+kinematics. Each joint is a viser frame nested in its parent's, holding its links' meshes; an
+update sets only the moving joints' frame rotations (the "lean updater": one small message per
+joint instead of a full forward-kinematics pass over every link).
+
+An :class:`ArmView` draws one arm: the plant (colours from the URDF), the reference ghost
+(translucent, at q_d) or a compared controller's arm (another colour). :class:`Trail` keeps the
+end-effector path; :class:`PayloadMarks` draws the true payload (solid) and the believed one
+(wire frame) at the flange, their size growing with the mass.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import trimesh
+
+from scenes.robots import build_robot
+
+Color = tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class Part:
+    """One visual mesh, its vertices in its parent joint's frame."""
+
+    joint: int  # Pinocchio joint index (0: the fixed base)
+    vertices: np.ndarray  # (N, 3) float32, m
+    faces: np.ndarray  # (F, 3) uint32
+    color: Color
+
+
+@dataclass(frozen=True)
+class ArmGeometry:
+    """What the scene needs of a robot: joint tree, meshes, end-effector frame."""
+
+    robot: str
+    model: pin.Model  # payload-free kinematic model (for the display's forward kinematics)
+    parents: tuple[int, ...]  # parent joint of each joint (index 0: universe)
+    offsets: tuple[tuple[float, float, float], ...]  # joint placement translation, m
+    prismatic: tuple[bool, ...]
+    visual: tuple[Part, ...]
+    collision: tuple[Part, ...]
+    ee_joint: int
+    ee_placement: pin.SE3  # ee frame in its joint's frame
+    floor_z: float
+    reach: float  # m, distance from the base to the farthest joint or the ee at home
+
+
+def _mesh_of(geom: object) -> trimesh.Trimesh | None:
+    """A triangle mesh of a coal geometry (mesh, cylinder, sphere, box, capsule)."""
+    kind = type(geom).__name__
+    if hasattr(geom, "num_tris"):
+        V = np.array(geom.vertices(), dtype=float)  # type: ignore[attr-defined]
+        n = int(geom.num_tris)  # type: ignore[attr-defined]
+        F = np.empty((n, 3), dtype=np.uint32)
+        for i in range(n):
+            t = geom.tri_indices(i)  # type: ignore[attr-defined]
+            F[i] = (t[0], t[1], t[2])
+        return trimesh.Trimesh(V, F, process=False)
+    if kind == "Cylinder":
+        return trimesh.creation.cylinder(radius=geom.radius, height=2 * geom.halfLength)  # type: ignore[attr-defined]
+    if kind == "Capsule":
+        return trimesh.creation.capsule(height=2 * geom.halfLength, radius=geom.radius)  # type: ignore[attr-defined]
+    if kind == "Sphere":
+        return trimesh.creation.icosphere(subdivisions=2, radius=geom.radius)  # type: ignore[attr-defined]
+    if kind == "Box":
+        return trimesh.creation.box(extents=2 * np.array(geom.halfSide))  # type: ignore[attr-defined]
+    return None
+
+
+def _parts(model: pin.Model, urdf: str, kind: pin.GeometryType) -> tuple[Part, ...]:
+    gm = pin.buildGeomFromUrdfString(model, urdf, kind)
+    out = []
+    for go in gm.geometryObjects:
+        mesh = _mesh_of(go.geometry)
+        if mesh is None:
+            continue
+        M = go.placement
+        V = np.asarray(mesh.vertices) * np.asarray(go.meshScale) @ M.rotation.T + M.translation
+        rgb = np.clip(np.asarray(go.meshColor[:3]) * 255.0, 0, 255)
+        out.append(
+            Part(
+                joint=int(go.parentJoint),
+                vertices=V.astype(np.float32),
+                faces=np.asarray(mesh.faces, dtype=np.uint32),
+                color=(int(rgb[0]), int(rgb[1]), int(rgb[2])),
+            )
+        )
+    return tuple(out)
+
+
+@functools.cache
+def arm_geometry(robot: str) -> ArmGeometry:
+    """The display geometry of a catalog robot (loaded once per process)."""
+    r = build_robot(robot)
+    model = pin.buildModelFromXML(r.urdf)
+    data = model.createData()
+    pin.forwardKinematics(model, data, r.q_home)
+    fid = model.getFrameId(r.spec.ee_frame)
+    pin.updateFramePlacements(model, data)
+    base = data.oMi[0].translation
+    pts = [data.oMi[i].translation for i in range(1, model.njoints)] + [data.oMf[fid].translation]
+    reach = max(float(np.linalg.norm(p - base)) for p in pts)
+    frame = model.frames[fid]
+    return ArmGeometry(
+        robot=robot,
+        model=model,
+        parents=tuple(int(p) for p in model.parents),
+        offsets=tuple(
+            tuple(float(x) for x in model.jointPlacements[i].translation)  # type: ignore[misc]
+            for i in range(model.njoints)
+        ),
+        prismatic=tuple("P" in model.joints[i].shortname() for i in range(model.njoints)),
+        visual=_parts(model, r.urdf, pin.GeometryType.VISUAL),
+        collision=_parts(model, r.urdf, pin.GeometryType.COLLISION),
+        ee_joint=int(frame.parentJoint),
+        ee_placement=frame.placement.copy(),
+        floor_z=r.spec.floor_z,
+        reach=max(reach, 0.3),
+    )
+
+
+def wxyz(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix."""
+    x, y, z, w = pin.Quaternion(R).coeffs()
+    return np.array((w, x, y, z))
+
+
+class ArmView:
+    """One drawn arm under ``root`` in a viser scene; ``update(q)`` moves it."""
+
+    def __init__(
+        self,
+        scene: object,
+        geom: ArmGeometry,
+        root: str,
+        *,
+        color: Color | None = None,
+        opacity: float | None = None,
+        collision: bool = False,
+    ) -> None:
+        self.geom = geom
+        self.data = geom.model.createData()
+        self.root = scene.add_frame(root, show_axes=False)  # type: ignore[attr-defined]
+        self.paths = [root]
+        self.frames: list[object] = [self.root]
+        for i in range(1, geom.model.njoints):
+            path = f"{self.paths[geom.parents[i]]}/j{i}"
+            self.paths.append(path)
+            self.frames.append(
+                scene.add_frame(path, show_axes=False, position=geom.offsets[i])  # type: ignore[attr-defined]
+            )
+        parts = geom.collision if collision else geom.visual
+        for k, part in enumerate(parts):
+            scene.add_mesh_simple(  # type: ignore[attr-defined]
+                f"{self.paths[part.joint]}/m{k}",
+                part.vertices,
+                part.faces,
+                color=color or part.color,
+                opacity=opacity,
+                cast_shadow=opacity is None,
+                receive_shadow=opacity is None,
+            )
+        ee = geom.ee_placement
+        self.ee_path = f"{self.paths[geom.ee_joint]}/ee"
+        self.ee_frame = scene.add_frame(  # type: ignore[attr-defined]
+            self.ee_path, show_axes=False, position=ee.translation, wxyz=wxyz(ee.rotation)
+        )
+        self.q: np.ndarray | None = None
+
+    def update(self, q: np.ndarray) -> None:
+        """Set the joint frames for configuration q (only the moving joints' rotations)."""
+        m, d = self.geom.model, self.data
+        pin.forwardKinematics(m, d, q)
+        for i in range(1, m.njoints):
+            M = d.liMi[i]
+            f = self.frames[i]
+            f.wxyz = wxyz(M.rotation)  # type: ignore[attr-defined]
+            if self.geom.prismatic[i]:
+                f.position = M.translation  # type: ignore[attr-defined]
+        self.q = np.array(q, dtype=float)
+
+    def ee_position(self) -> np.ndarray:
+        """World position of the end effector for the last ``update`` (forward kinematics)."""
+        d = self.data
+        return (d.oMi[self.geom.ee_joint] * self.geom.ee_placement).translation.copy()
+
+    @property
+    def visible(self) -> bool:
+        return bool(self.root.visible)  # type: ignore[attr-defined]
+
+    @visible.setter
+    def visible(self, v: bool) -> None:
+        if self.root.visible != v:  # type: ignore[attr-defined]
+            self.root.visible = v  # type: ignore[attr-defined]
+
+
+class Trail:
+    """The last ``n`` positions of a point, drawn as line segments."""
+
+    def __init__(self, scene: object, name: str, color: Color, n: int = 90, width: float = 0.008):
+        self.points: deque[np.ndarray] = deque(maxlen=n)
+        self.handle = scene.add_line_segments(  # type: ignore[attr-defined]
+            name, np.zeros((1, 2, 3), dtype=np.float32), color, thickness=width
+        )
+
+    def add(self, p: np.ndarray) -> None:
+        if self.points and float(np.sum((self.points[-1] - p) ** 2)) < 1e-10:
+            return
+        self.points.append(np.asarray(p, dtype=np.float32))
+        if len(self.points) >= 2:
+            P = np.array(self.points)
+            self.handle.points = np.stack([P[:-1], P[1:]], axis=1)  # type: ignore[attr-defined]
+
+    def clear(self) -> None:
+        self.points.clear()
+        self.handle.points = np.zeros((1, 2, 3), dtype=np.float32)  # type: ignore[attr-defined]
+
+
+def payload_radius(mass: float) -> float:
+    """Radius of the drawn payload sphere, m: grows with the cube root of the mass."""
+    return 0.02 + 0.04 * float(mass) ** (1.0 / 3.0)
+
+
+class PayloadMarks:
+    """True payload (solid) and believed payload (wire frame) at the end-effector frame."""
+
+    def __init__(self, scene: object, ee_path: str):
+        self.scene = scene
+        self.ee_path = ee_path
+        self.shown: dict[str, tuple[float, tuple[float, ...]]] = {}
+
+    def set(self, which: str, mass: float, com: tuple[float, ...]) -> None:
+        key = (round(float(mass), 4), tuple(round(float(c), 4) for c in com))
+        if self.shown.get(which) == key:
+            return
+        self.shown[which] = key
+        name = f"{self.ee_path}/payload_{which}"
+        if mass <= 0.0:
+            self.scene.remove_by_name(name)  # type: ignore[attr-defined]
+            return
+        solid = which == "true"
+        self.scene.add_icosphere(  # type: ignore[attr-defined]
+            name,
+            radius=payload_radius(mass),
+            color=(80, 80, 80) if solid else (86, 180, 233),
+            wireframe=not solid,
+            position=tuple(float(c) for c in com),
+            subdivisions=2,
+        )

@@ -1,0 +1,99 @@
+"""The lab server: one viser server, one :class:`LabView` + :class:`LabSession` per browser tab.
+
+``serve(host, port)`` is what ``motionlab serve`` runs. Each tab gets its own simulation, GUI
+and scene (viser's per-client API); a closed tab's session is closed and dropped. A tab opened
+from a share link (``?websocket=ws://host:port/?lab=CODE``) starts in the state of the code.
+
+To embed the lab in another page (the lesson pages of a later FastAPI front), put viser's page
+in an iframe: ``<iframe src="http://host:port/?websocket=ws://host:port/?lab=CODE">``; the lab
+needs nothing else from the embedding server.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import viser
+
+from app.lab.session import LabSession
+from app.lab.share import ShareCodeError, code_from_request_path, decode_state
+from app.lab.view import LabView
+
+
+class LabServer:
+    """A running lab: ``url``, ``views`` (client id → LabView), ``stop()``."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 8000, *, verbose: bool = False):
+        self.viser = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.host = host
+        self.port = self.viser.get_port()
+        shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+        self.url = f"http://{shown}:{self.port}"
+        self.views: dict[int, LabView] = {}
+        self._lock = threading.Lock()
+        self.opened = self.closed = 0
+        self.viser.on_client_connect(self._connect)
+        self.viser.on_client_disconnect(self._disconnect)
+
+    def _request_path(self, client: Any) -> str:
+        # viser keeps the websocket of each client; its request path carries ?lab=CODE.
+        # (viser internals, pinned version 1.1.1; tests/test_lab_sessions.py checks this.)
+        conns = getattr(self.viser._websock_server, "_live_connections", {})
+        conn = conns.get(client.client_id)
+        req = getattr(conn, "request", None)
+        return str(getattr(req, "path", "") or "")
+
+    def _connect(self, client: Any) -> None:
+        state, problem = None, ""
+        code = code_from_request_path(self._request_path(client))
+        if code:
+            try:
+                state = decode_state(code)
+                LabSession._validated(state)
+            except (ShareCodeError, ValueError) as ex:
+                state, problem = None, f"the link's code could not be opened: {ex}"
+        view = LabView(client, state, self.url)
+        if problem:
+            view._err(problem)
+        with self._lock:
+            self.views[client.client_id] = view
+            self.opened += 1
+
+    def _disconnect(self, client: Any) -> None:
+        with self._lock:
+            view = self.views.pop(client.client_id, None)
+            self.closed += 1
+        if view is not None:
+            view.session.close()
+            view.session = None  # type: ignore[assignment]
+
+    def sessions(self) -> list[LabSession]:
+        with self._lock:
+            return [v.session for v in self.views.values()]
+
+    def stop(self) -> None:
+        for view in list(self.views.values()):
+            view.session.close()
+        self.views.clear()
+        self.viser.stop()
+
+
+def serve(host: str = "127.0.0.1", port: int = 8000, workers: int | None = None) -> int:
+    """Run the lab until Ctrl-C. ``workers`` > 1 is not supported yet (one process)."""
+    if workers not in (None, 1):
+        raise ValueError(
+            f"--workers {workers}: this version runs the lab in one process (--workers 1); "
+            "for more students start several `motionlab serve --port P` processes"
+        )
+    lab = LabServer(host, port)
+    print(f"motionlab lab: open {lab.url}/ in a browser (Ctrl-C to stop)", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        lab.stop()
+    return 0
