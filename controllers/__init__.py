@@ -7,7 +7,16 @@ interface and ``controller_names()`` for what is available.
 from importlib import import_module
 
 # One module per controller family; each registers its classes with @register.
-_FAMILIES: tuple[str, ...] = ("pd", "pid", "inverse_dynamics", "task_space")
+_FAMILIES: tuple[str, ...] = (
+    "pd",
+    "pid",
+    "inverse_dynamics",
+    "task_space",
+    "robust",
+    "adaptive",
+    "passivity",
+    "passivity_adaptive",
+)
 
 for _m in _FAMILIES:
     import_module(f"controllers.{_m}")
