@@ -40,7 +40,8 @@ from scenes import robots, trajectories
 CATALOG_DIR = Path(__file__).parent / "catalog"
 
 INTEGRATORS = ("RK4", "Euler", "implicitfast", "implicit")
-TORQUE_LIMIT_MODES = ("none", "clip")
+TORQUE_LIMIT_MODES = ("none", "clip", "qp")
+TORQUE_WEIGHTINGS = ("inertia", "identity")  # Π of the "qp" mode (controllers/saturation.py)
 DISTURBANCES = ("none", "constant", "sinusoid", "impulse")
 MAX_PHYSICS_STEPS = 10_000_000  # duration / dt; beyond this a run is refused, not started
 MAX_DURATION = 3600.0  # s
@@ -74,6 +75,9 @@ class Control:
 class Limits:
     torque: str = "none"  # "none": ideal actuators; "clip": saturate at the effort limits
     scale: float = 1.0  # multiplies the robot's effort limits
+    # "qp" (torque optimization): the torque within the limits closest to the command in the
+    # Π norm; "inertia": Π = M⁻ᵀM⁻¹ (closest joint acceleration), "identity": Π = I (= clip)
+    weighting: str = "inertia"
 
 
 @dataclass(frozen=True)
@@ -350,6 +354,7 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
     limits = Limits(
         torque=li.string("torque", "none", TORQUE_LIMIT_MODES),
         scale=li.number("scale", 1.0, lo=0.0, hi=100.0, strict_lo=True),
+        weighting=li.string("weighting", "inertia", TORQUE_WEIGHTINGS),
     )
     li.finish()
 
