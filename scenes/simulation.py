@@ -9,7 +9,8 @@ One control step (period T_c = 1 / control rate, a whole number of physics steps
 1. apply the scenario events that are due (payload changes, pushes) and queued live edits;
 2. measure: q, q̇ (+ Gaussian noise), the plant's last q̈; optionally delayed by whole periods;
 3. reference at t: joint (q_d, q̇_d, q̈_d) or task (X_d, Ẋ_d, Ẍ_d);
-4. τ_cmd = controller.torque(state, ref); the limits block gives the applied τ (ideal or clipped);
+4. τ_cmd = controller.torque(state, ref); the limits block gives the applied τ (ideal, clipped or
+   optimized: the torque QP of controllers/saturation.py);
 5. (V, V̇ bound) = controller.lyapunov(state, ref, truth) with the true plant;
 6. record one row; hold τ (zero-order hold) over the physics steps, adding disturbances;
 7. stop with a clear status on divergence (non-finite state, runaway velocity, MuJoCo's
@@ -28,6 +29,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from controllers import saturation
 from controllers.base import Controller, Reference, State, Truth, joint_array, make_controller
 from controllers.model import Payload
 from scenes import robots
@@ -79,6 +81,7 @@ class Simulation:
         self.max_samples = max_samples
         self.torque_mode = sc.limits.torque
         self.tau_limit = self.robot.effort_limit * sc.limits.scale
+        self.torque_weighting = sc.limits.weighting  # Π of the "qp" mode
         name = controller or sc.controller.name
         values = dict(sc.controller.params) if controller is None else {}
         values.update(params or {})
@@ -249,6 +252,10 @@ class Simulation:
             )
         if self.torque_mode == "clip":
             tau = np.clip(tau_cmd, -self.tau_limit, self.tau_limit)
+        elif self.torque_mode == "qp":
+            tau = self._optimize_torque(tau_cmd, state.q)
+            if tau is None:
+                return False
         else:
             tau = tau_cmd
         self.tau = tau
@@ -271,6 +278,20 @@ class Simulation:
         if not float(v @ v) <= self._vmax2 or self._badqacc.number > 0:
             return self._check_divergence()
         return True
+
+    def _optimize_torque(self, tau_cmd: np.ndarray, q: np.ndarray) -> np.ndarray | None:
+        """The "qp" limits mode (law 11): τ closest to τ_cmd in the Π norm within ±tau_limit.
+
+        Π = M̂⁻ᵀM̂⁻¹ with the controller's nominal M̂ at the measured q ("inertia"), or I.
+        None (the run ends with a controller error) if the solver fails.
+        """
+        lim = self.tau_limit
+        M = self.robot.nominal.M(q) if self.torque_weighting == "inertia" else None
+        try:
+            return saturation.optimize_torque(tau_cmd, -lim, lim, self.torque_weighting, M)
+        except ValueError as ex:
+            self._fail(CONTROLLER_ERROR, f"torque optimization failed at t = {self.t:.3f} s: {ex}")
+            return None
 
     def _check_divergence(self) -> bool:
         d = self.d
