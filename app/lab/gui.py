@@ -19,11 +19,29 @@ from controllers.base import Controller
 from scenes.trajectories import TRAJECTORIES
 
 GREEK = {
-    "alpha": "α", "beta": "β", "gamma": "γ", "Gamma": "Γ", "delta": "δ", "epsilon": "ε",
-    "eps": "ε", "zeta": "ζ", "eta": "η", "theta": "θ", "lambda": "λ", "Lambda": "Λ", "lam": "λ",
-    "mu": "μ", "rho": "ρ", "sigma": "σ", "tau": "τ", "phi": "φ", "Phi": "Φ", "omega": "ω",
-    "Omega": "Ω", "Pi": "Π",
-}  # fmt: skip
+    "alpha": "α",
+    "beta": "β",
+    "gamma": "γ",
+    "Gamma": "Γ",
+    "delta": "δ",
+    "epsilon": "ε",
+    "eps": "ε",
+    "zeta": "ζ",
+    "eta": "η",
+    "theta": "θ",
+    "lambda": "λ",
+    "Lambda": "Λ",
+    "lam": "λ",
+    "mu": "μ",
+    "rho": "ρ",
+    "sigma": "σ",
+    "tau": "τ",
+    "phi": "φ",
+    "Phi": "Φ",
+    "omega": "ω",
+    "Omega": "Ω",
+    "Pi": "Π",
+}
 FORM_FIELDS = {"omega_zeta": ("omega", "zeta"), "raw": ("K_P", "K_D")}
 
 

@@ -151,6 +151,7 @@ class LabSession:
         self.rtf = 0.0  # achieved real-time factor (sim time / wall time)
         self.frames = 0
         self.steps = 0
+        self._shown_status = ""
         self.state = self._validated(state or {"scenario": default_scenario_dict("planar2")})
         self.sim: Simulation
         self.sim_b: Simulation | None = None
@@ -585,7 +586,7 @@ class LabSession:
                 changed = True
                 runnable = False
             if not runnable:
-                if changed:
+                if changed or self.status != self._shown_status:
                     self._frame()
                 self._wake.wait(0.05)
                 self._wake.clear()
@@ -615,6 +616,7 @@ class LabSession:
                 next_frame = time.perf_counter()
 
     def _frame(self) -> None:
+        self._shown_status = self.status
         now = time.perf_counter()
         w, s = getattr(self, "_rtf_win", (now, self.sim.t))
         if now - w >= 0.5:

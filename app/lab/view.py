@@ -81,6 +81,7 @@ class LabView:
         self.arm_a: ArmView | None = None
         self.panels: dict[str, lg.ParamPanel | None] = {"a": None, "b": None}
         self._last_plot = self._last_status = 0.0
+        self._status_shown = ""
         self.plot_updates = 0
         self.session = LabSession(state, view=None, start=False)
         self._build_gui()
@@ -537,10 +538,13 @@ class LabView:
             pay = s.scenario["payload"]
             for which in ("true", "believed"):
                 self.payload.set(which, pay[which]["mass"], tuple(pay[which]["com"]))
-            if now - self._last_status >= 1.0 / STATUS_HZ:
+            st = s.status
+            fresh = st != self._status_shown
+            if fresh or now - self._last_status >= 1.0 / STATUS_HZ:
                 self._last_status = now
+                self._status_shown = st
                 self._status(s)
-            if now - self._last_plot >= 1.0 / PLOT_HZ:
+            if fresh or now - self._last_plot >= 1.0 / PLOT_HZ:
                 self._last_plot = now
                 self._plots(s)
 

@@ -1,0 +1,302 @@
+"""The browser lab in-process: real viser server, fake tabs speaking viser's websocket protocol.
+
+Each tab has its own session; edits reach the running controller at its next step; a session
+diverges without taking the server down and a reset recovers it; a closed tab frees its
+session; the browser session and ``motionlab run`` produce the same trace.
+"""
+
+from __future__ import annotations
+
+import gc
+import io
+import time
+import urllib.parse
+import weakref
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.cli import main as cli_main
+from app.lab.gui import ParamPanel, hint, label, symbol, trajectory_from_texts
+from app.lab.plots import plot_data, violation_marks, window_indices
+from app.lab.server import LabServer
+from app.lab.session import LabSession, default_scenario_dict
+from app.lab.share import ShareCodeError, code_from_request_path, decode_state, encode_state
+from app.lab.wsclient import ClientPool, wait_until
+from controllers.base import controller_classes, param_specs
+from scenes.scenario import dumps_scenario, scenario_from_dict
+from scenes.trace import Trace
+
+
+@pytest.fixture(scope="module")
+def lab():
+    server = LabServer("127.0.0.1", 0)
+    pool = ClientPool()
+    yield server, pool
+    pool.close()
+    server.stop()
+
+
+def session_of(server: LabServer, n_before: int) -> LabSession:
+    wait_until(lambda: server.opened > n_before, 10, "the session")
+    return max(server.views.items())[1].session
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+# --------------------------------------------------------------------------- pure parts
+
+
+def test_share_code_round_trip_and_errors():
+    state = {"v": 1, "scenario": default_scenario_dict("planar2"), "compare": None, "speed": "1×"}
+    code = encode_state(state)
+    assert code.startswith("ml1.") and len(code) < 2000
+    assert decode_state(code) == state
+    with pytest.raises(ShareCodeError, match="starts with 'ml1.'"):
+        decode_state("hello")
+    with pytest.raises(ShareCodeError, match="damaged"):
+        decode_state(code[:-10])
+    assert code_from_request_path(f"/?lab={code}") == code
+    assert code_from_request_path("/") is None
+
+
+def test_gain_panels_are_generated_for_every_registered_controller():
+    """No controller needs UI code: every field of every Params gets a widget with its unit
+    in the label and its symbol and meaning in the hint."""
+
+    class FakeWidget:
+        def __init__(self, kind: str, lab: str, hint: str | None = None, **_: Any):
+            self.kind, self.label, self.hint, self.visible, self.value = kind, lab, hint, True, None
+            self.cbs: list[Any] = []
+
+        def on_update(self, cb: Any) -> None:
+            self.cbs.append(cb)
+
+        def remove(self) -> None:
+            pass
+
+    class FakeGui:
+        def __init__(self) -> None:
+            self.widgets: list[FakeWidget] = []
+
+        def __getattr__(self, name: str) -> Any:
+            def add(lab: str, *args: Any, hint: str | None = None, **kw: Any) -> FakeWidget:
+                w = FakeWidget(name, lab, hint)
+                w.value = kw.get("initial_value", args[0] if args else None)
+                self.widgets.append(w)
+                return w
+
+            return add
+
+    for cls in controller_classes():
+        gui = FakeGui()
+        changes: list[tuple[str, Any]] = []
+        panel = ParamPanel(gui, cls, 2, {}, lambda n, v, c=changes: c.append((n, v)), print)
+        specs = param_specs(cls.Params)
+        assert set(panel.handles) == set(specs), cls.name
+        for name, spec in specs.items():
+            first = panel.handles[name][0]
+            assert symbol(name) in first.label, (cls.name, name)
+            if spec.unit and spec.choices is None:
+                assert f"[{spec.unit}]" in first.label
+            if spec.per_joint:
+                assert len(panel.handles[name]) == 3  # all joints + one per joint (nv = 2)
+        if "gain_form" in specs:  # only the active form's gains are visible
+            form = cls.Params().gain_form
+            shown = {n for n, hs in panel.handles.items() if any(w.visible for w in hs)}
+            assert ("omega" in shown) == (form == "omega_zeta")
+            assert ("K_P" in shown) == (form == "raw")
+    assert symbol("omega") == "ω" and symbol("gamma1") == "γ1" and symbol("K_P") == "K_P"
+    assert label("K_D", "N·m·s/rad", 1) == "K_D2 [N·m·s/rad]"
+    assert hint("K_D", "derivative gain", "N·m·s/rad") == "K_D — derivative gain, N·m·s/rad"
+    assert trajectory_from_texts("sinusoid", {"amplitude": "0.2, 0.1", "frequency": "0.5"}) == {
+        "type": "sinusoid",
+        "amplitude": [0.2, 0.1],
+        "frequency": 0.5,
+    }
+
+
+def test_plot_thinning_keeps_every_violation():
+    tr = Trace(nv=1, capacity=4000)
+    from controllers.base import Reference
+
+    V = np.linspace(1.0, 0.0, 3000)
+    V[[100, 1501, 2999 - 5]] += 0.5  # three jumps the bound forbids
+    for k in range(3000):
+        z = np.zeros(1)
+        tr.append(
+            k * 1e-3, z, z, Reference(q_d=z, dq_d=z, ddq_d=z), z, z, z, z, float(V[k]), -1.0, {}
+        )
+    idx = window_indices(tr.t, window=10.0, max_points=100)
+    assert idx[-1] == len(tr) - 1 and idx.size <= 100
+    marks = violation_marks(tr, idx)
+    bad = np.flatnonzero(tr.violations())
+    assert bad.size >= 3
+    for b in bad:  # each violation is marked at the first shown sample after it
+        j = np.searchsorted(idx, b)
+        assert np.isfinite(marks[min(j, idx.size - 1)])
+    x, series = plot_data("V", {"a": tr}, window=10.0, max_points=100)
+    assert x.size == idx.size and series[0].label == "V A"
+
+
+# --------------------------------------------------------------------------- sessions
+
+
+def test_browser_session_and_cli_give_the_same_trace(lab, tmp_path):
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    tab.set("K_P [N·m/rad]", 150.0, "GuiSliderMessage")
+    tab.set("duration [s]", 0.5, "GuiNumberMessage")
+    s.wait_edits()
+    tab.click("Speed", "max")
+    tab.click("Run", "Reset")
+    wait_until(lambda: s.finished and len(s.sim.trace) > 400, 30, "the end of the run")
+    tab.click("Download the trace (CSV)")
+    name = f"{s.scenario['name']}_trace.csv"
+    wait_until(lambda: len(tab.files.get(name, b"")) > 1000, 10, "the CSV download")
+    lab_csv = tab.files[name].decode()
+    sc_path = tmp_path / "lab.toml"
+    sc_path.write_text(dumps_scenario(scenario_from_dict(s.snapshot()["scenario"])))
+    out = tmp_path / "run"
+    assert cli_main(["run", str(sc_path), "--out", str(out), "--no-plot"]) == 0
+    cli_csv = (out / "trace.csv").read_text()
+    a = np.loadtxt(io.StringIO(lab_csv), delimiter=",", skiprows=1)
+    b = np.loadtxt(io.StringIO(cli_csv), delimiter=",", skiprows=1)
+    assert lab_csv.splitlines()[0] == cli_csv.splitlines()[0]
+    assert (
+        a.shape == b.shape and a.shape[0] == 501
+    )  # 500 steps from t = 0 and the final sample at 0.5 s
+    np.testing.assert_array_equal(a, b)
+    assert s.snapshot()["scenario"]["controller"]["params"] == {"K_P": 150.0}
+    tab.close_threadsafe()
+
+
+def test_two_tabs_are_independent_and_edits_reach_the_controller_fast(lab):
+    server, pool = lab
+    n = server.opened
+    t1 = pool.connect(server.url)
+    s1 = session_of(server, n)
+    t2 = pool.connect(server.url)
+    s2 = session_of(server, n + 1)
+    assert s1 is not s2 and s1.sim is not s2.sim
+    latencies = []
+    for k in range(5):
+        sent = time.time()
+        t1.set("K_D [N·m·s/rad]", 30.0 + k, "GuiSliderMessage")
+        wait_until(lambda k=k: s1.sim.controller.params.K_D == 30.0 + k, 5, "the new gain")
+        latencies.append(s1.last_edit["applied_wall"] - sent)
+    assert s2.sim.controller.params.K_D == 20.0  # the other tab kept its gain
+    assert "K_D" not in s2.snapshot()["scenario"]["controller"]["params"]
+    assert max(latencies) < 0.1, latencies  # event → controller using it, < 100 ms
+    print(
+        f"\nedit latency (ws message → applied at a control step): "
+        f"median {1e3 * float(np.median(latencies)):.1f} ms, max {1e3 * max(latencies):.1f} ms"
+    )
+    w1, w2 = t1.arm_windows, t2.arm_windows
+    wait_until(lambda: t1.arm_windows > w1 + 5 and t2.arm_windows > w2 + 5, 5, "frames")
+    t1.close_threadsafe()
+    t2.close_threadsafe()
+
+
+def test_controller_switch_mid_run_regenerates_the_gain_panel(lab):
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    s.run_until(0.3)
+    t_switch = s.sim.t
+    tab.set("Controller", "Inverse dynamics · Computed torque (joint-space inverse dynamics)")
+    wait_until(lambda: s.sim.controller.name == "computed_torque", 5, "the switch")
+    assert s.sim.t >= t_switch  # the run went on: no restart
+    wait_until(
+        lambda: any(el["props"].get("label") == "ω [rad/s]" for el in tab.gui.values()),
+        5,
+        "the ω slider",
+    )
+    with pytest.raises(KeyError):
+        tab.find("K_P [N·m/rad]")  # PD's panel is gone
+    tab.set("ω [rad/s]", 7.0, "GuiSliderMessage")
+    wait_until(lambda: s.sim.controller.params.omega == 7.0, 5, "ω")
+    tab.close_threadsafe()
+
+
+def test_divergence_is_reported_and_reset_recovers(lab):
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    tab.set("control rate", "20 Hz")
+    tab.set("K_P [N·m/rad]", 1000.0, "GuiSliderMessage")
+    tab.set("K_D [N·m·s/rad]", 200.0, "GuiSliderMessage")
+    tab.click("Speed", "max")
+    wait_until(lambda: s.status == "diverged", 20, "the divergence")
+    wait_until(lambda: any("The run stopped" in m for m in tab.markdown()), 5, "the alarm")
+    assert "diverged" in s.message and "reset" in s.message.lower()
+    tab.set("control rate", "physics rate")  # K_D T / M > 2 is unstable at 20 Hz
+    tab.set("K_D [N·m·s/rad]", 20.0, "GuiSliderMessage")
+    tab.click("Speed", "1×")
+    tab.click("Run", "Reset")
+    wait_until(lambda: s.status == "running" and s.sim.t > 0.2, 10, "a healthy run")
+    wait_until(lambda: not any("The run stopped" in m for m in tab.markdown()), 5, "no alarm")
+    assert any(v.session is s for v in server.views.values())  # the server lived on
+    tab.close_threadsafe()
+
+
+def test_share_link_reopens_the_same_state(lab):
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    tab.set("m true [kg]", 1.5, "GuiSliderMessage")
+    tab.set("K_P [N·m/rad]", 333.0, "GuiSliderMessage")
+    s.wait_edits()
+    tab.click("Make a link")
+    wait_until(lambda: "lab=" in str(tab.value("link")), 5, "the link")
+    link = str(tab.value("link"))
+    ws_url = urllib.parse.parse_qs(urllib.parse.urlsplit(link).query)["websocket"][0]
+    path = "/" + ws_url.split("/", 3)[3]
+    other = pool.connect(server.url, path)
+    s2 = session_of(server, n + 1)
+    st1, st2 = s.snapshot(), s2.snapshot()
+    assert st2["scenario"] == st1["scenario"]
+    assert st2["scenario"]["payload"]["true"]["mass"] == 1.5
+    assert s2.sim.controller.params.K_P == 333.0
+    tab.close_threadsafe()
+    other.close_threadsafe()
+
+
+def test_a_closed_tab_frees_its_session(lab):
+    server, pool = lab
+    gc.collect()
+    base = rss_mb()
+    n = server.opened
+    tabs = [pool.connect(server.url) for _ in range(3)]
+    wait_until(lambda: server.opened >= n + 3, 10, "three sessions")
+    refs = [weakref.ref(v.session) for v in list(server.views.values())[-3:]]
+    sims = [weakref.ref(r().sim) for r in refs if r() is not None]
+    threads = [r()._thread for r in refs if r() is not None]
+    time.sleep(0.5)
+    peak = rss_mb()
+    for t in tabs:
+        t.close_threadsafe()
+    wait_until(lambda: server.closed >= n + 3, 5, "three disconnects")
+    wait_until(lambda: all(r() is None or r().view is None for r in refs), 10, "closed sessions")
+    for th in threads:
+        assert th is not None
+        th.join(5)
+        assert not th.is_alive()
+    gc.collect()
+    assert all(r() is None for r in refs), "a closed tab's session is still referenced"
+    assert all(r() is None for r in sims), "a closed tab's simulation is still referenced"
+    after = rss_mb()
+    print(f"\nRSS: before {base:.1f} MB, 3 tabs open {peak:.1f} MB, after closing {after:.1f} MB")
+    assert after - base < 0.5 * max(peak - base, 1.0) + 15.0
