@@ -1,0 +1,116 @@
+// motionlab lessons: open presets in the lab panel, "predict, then run", and progress.
+// No dependencies, no network except the lab iframe and (if the page names one) the progress URL.
+// Progress lives in localStorage under "motionlab.progress.v1":
+//   {opened: {slug: iso}, presets: {"slug/id": iso}, answered: {"slug/id": {prediction, at}}}
+// and, when <body data-progress-url="..."> is set, each event is POSTed there as JSON:
+//   {kind: "opened" | "preset" | "answered", lesson, id, prediction, at}
+// The lab may tell the page that a run is over with
+//   parent.postMessage({type: "motionlab:run-finished"}, "*")
+// otherwise the answer of a prediction shows after the run's duration at its speed.
+(function () {
+  "use strict";
+  var KEY = "motionlab.progress.v1";
+
+  function load() {
+    try {
+      var p = JSON.parse(localStorage.getItem(KEY) || "{}");
+      p.opened = p.opened || {}; p.presets = p.presets || {}; p.answered = p.answered || {};
+      return p;
+    } catch (e) {
+      return {opened: {}, presets: {}, answered: {}};
+    }
+  }
+  function save(p) {
+    try { localStorage.setItem(KEY, JSON.stringify(p)); } catch (e) { /* private mode */ }
+  }
+  function report(event) {
+    var url = document.body.getAttribute("data-progress-url");
+    if (!url) return;
+    fetch(url, {method: "POST", headers: {"Content-Type": "application/json"},
+                body: JSON.stringify(event), credentials: "same-origin"})
+      .catch(function () { /* kept in this browser; the server gets the next event */ });
+  }
+  function record(kind, lesson, id, extra) {
+    var p = load(), at = new Date().toISOString(), key = lesson + "/" + id;
+    if (kind === "opened") p.opened[lesson] = at;
+    if (kind === "preset") p.presets[key] = at;
+    if (kind === "answered") p.answered[key] = {prediction: extra, at: at};
+    save(p);
+    report({kind: kind, lesson: lesson, id: id, prediction: extra === undefined ? null : extra, at: at});
+  }
+
+  var frame = null, newtab = null, title = null, waiting = null;
+
+  function openLab(button) {
+    var url = button.getAttribute("data-lab-url");
+    if (!url || !frame) return;
+    frame.removeAttribute("srcdoc");
+    frame.src = url;
+    if (newtab) { newtab.href = url; newtab.hidden = false; }
+    if (title) title.textContent = "The lab · " + (button.getAttribute("data-label") || "");
+    record("preset", document.body.getAttribute("data-lesson"), button.getAttribute("data-preset"));
+  }
+
+  function prediction(section) {
+    var checked = section.querySelector("input[type=radio]:checked");
+    if (checked) return checked.parentNode.textContent.trim();
+    var text = section.querySelector("textarea");
+    return text && text.value.trim() ? text.value.trim() : "";
+  }
+
+  function reveal(section, saved) {
+    var answer = section.querySelector(".answer"), status = section.querySelector(".predict-status");
+    answer.hidden = false;
+    section.classList.add("answered");
+    status.textContent = "Your prediction: " + (saved || prediction(section)) +
+      " — compare it with what happened.";
+    if (!saved) record("answered", document.body.getAttribute("data-lesson"),
+                       section.getAttribute("data-question"), prediction(section));
+    if (waiting && waiting.section === section) { clearTimeout(waiting.timer); waiting = null; }
+  }
+
+  function setupPredict(section) {
+    var run = section.querySelector(".predict-run"), status = section.querySelector(".predict-status");
+    var form = section.querySelector("form");
+    if (form) form.addEventListener("input", function () {
+      if (run) run.disabled = !prediction(section);
+    });
+    if (!run) return;
+    run.addEventListener("click", function () {
+      if (!prediction(section)) return;
+      form.querySelectorAll("input, textarea").forEach(function (el) { el.disabled = true; });
+      openLab(run);
+      var secs = parseFloat(run.getAttribute("data-run-seconds") || "5") + 1.5;
+      status.textContent = "Running… the answer appears when the run is over (about " +
+        Math.round(secs) + " s).";
+      if (waiting) clearTimeout(waiting.timer);
+      waiting = {section: section, timer: setTimeout(function () { reveal(section); }, secs * 1000)};
+    });
+  }
+
+  document.addEventListener("DOMContentLoaded", function () {
+    frame = document.getElementById("lab-frame");
+    newtab = document.getElementById("lab-newtab");
+    title = document.getElementById("lab-title");
+    var lesson = document.body.getAttribute("data-lesson");
+    var p = load();
+    if (lesson) record("opened", lesson, "page");
+    document.querySelectorAll(".tryit-button").forEach(function (b) {
+      if (p.presets[lesson + "/" + b.getAttribute("data-preset")]) b.classList.add("done");
+      b.addEventListener("click", function () { openLab(b); b.classList.add("done"); });
+    });
+    document.querySelectorAll("section.predict").forEach(function (s) {
+      setupPredict(s);
+      var saved = p.answered[lesson + "/" + s.getAttribute("data-question")];
+      if (saved) reveal(s, saved.prediction);
+    });
+    document.querySelectorAll("li[data-lesson]").forEach(function (li) {
+      var slug = li.getAttribute("data-lesson"), mark = li.querySelector(".progress-mark");
+      var answered = Object.keys(p.answered).some(function (k) { return k.indexOf(slug + "/") === 0; });
+      if (mark && p.opened[slug]) mark.textContent = answered ? "✔ answered" : "● opened";
+    });
+    window.addEventListener("message", function (e) {
+      if (e.data && e.data.type === "motionlab:run-finished" && waiting) reveal(waiting.section);
+    });
+  });
+})();

@@ -1,0 +1,373 @@
+"""Lessons: every source renders with its math, every preset it links loads and runs headless,
+the page is offline, and each "predict, then run" answer is what the simulation really shows.
+
+Presets that wait for a controller, scenario, robot or torque-limit mode not in this build are
+skipped with a PENDING reason and a warning naming what is missing (see the warnings summary).
+The browser test is in ``test_lessons_browser.py``.
+"""
+
+from __future__ import annotations
+
+import html.parser
+import re
+import urllib.parse
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.lab.share import code_from_request_path, decode_state
+from app.web import lessons as lessons_mod
+from app.web.markdown_math import MathError, render_markdown, render_math
+from scenes.scenario import scenario_from_dict
+from scenes.simulation import Simulation
+from scenes.trace import Trace
+
+ROOT = Path(__file__).resolve().parents[1]
+LESSONS = lessons_mod.load_lessons()
+BY_SLUG = {x.slug: x for x in LESSONS}
+PRESETS = [(x.slug, p) for x in LESSONS for p in x.presets]
+
+# The course's arc (issue 6): the introduction, then one lesson per family, in this order.
+ARC = [
+    ("00_introduction", "manipulator equation"),
+    ("01_pd_gravity_offset", "PD"),
+    ("02_gravity_compensation", "gravity compensation"),
+    ("03_inverse_dynamics", "inverse dynamics"),
+    ("04_task_space", "task space"),
+    ("05_robust", "robust"),
+    ("06_adaptive", "adaptive"),
+    ("07_passivity", "passivity"),
+    ("08_cartesian", "Cartesian"),
+    ("09_saturation", "saturation"),
+    ("10_sliding_mode", "sliding mode"),
+    ("11_multiple_models", "multiple models"),
+    ("12_flexible_joints", "flexible joints"),
+]
+
+
+class PendingPresetWarning(UserWarning):
+    """A lesson preset that waits for another engineer's controller or scenario."""
+
+
+def _text_outside_math_and_code(page: str) -> str:
+    page = re.sub(r"<math\b.*?</math>", " ", page, flags=re.S)
+    page = re.sub(r"<(code|pre|script|style)\b.*?</\1>", " ", page, flags=re.S)
+    page = re.sub(r'\s(data-lab-url|href|srcdoc)="[^"]*"', " ", page)
+    return re.sub(r"<[^>]+>", " ", page)
+
+
+class _Links(html.parser.HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.urls: list[tuple[str, str]] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        for k, v in attrs:
+            if k in ("href", "src", "action", "data-lab-url", "poster", "srcset") and v:
+                self.urls.append((f"<{tag} {k}>", v))
+            if k == "style" and v and "url(" in v:
+                self.urls.append((f"<{tag} style>", v))
+
+
+def _is_local(url: str) -> bool:
+    u = urllib.parse.urlsplit(url)
+    if not u.scheme and not u.netloc:
+        return True  # relative, served by the same server
+    return u.scheme in ("http", "https", "ws", "wss") and u.hostname in ("127.0.0.1", "localhost")
+
+
+# --------------------------------------------------------------------------- the sources
+
+
+def test_the_course_arc_is_complete_and_in_order() -> None:
+    arc = ARC[: len(LESSONS)]  # TODO(lessons): the whole ARC once every lesson is written
+    assert [x.slug for x in LESSONS] == [slug for slug, _ in arc]
+    for x, (_, topic) in zip(LESSONS, arc, strict=True):
+        assert topic.lower() in (x.title + " " + x.summary).lower(), (x.slug, x.title)
+
+
+@pytest.mark.parametrize("slug", [x.slug for x in LESSONS])
+def test_lesson_renders_with_math_blocks_and_no_raw_tex(slug: str) -> None:
+    lesson = BY_SLUG[slug]
+    page = lessons_mod.render_lesson(lesson, lessons=LESSONS)
+    assert "<h1>" in page and lessons_mod.escape(lesson.title) in page
+    # math: rendered to MathML, inline and display, and nothing left for a browser to guess
+    assert page.count('<math xmlns="http://www.w3.org/1998/Math/MathML" display="inline"') >= 5
+    assert page.count('display="block"') >= 2
+    text = _text_outside_math_and_code(page)
+    assert "$" not in text, (
+        f"raw $ left in {slug}: …{text[text.find('$') - 60 : text.find('$') + 60]}…"
+    )
+    leaked = re.findall(r"\\[A-Za-z]+", text)
+    assert not leaked, f"LaTeX outside math in {slug}: {leaked[:5]}"
+    # the teaching blocks every lesson has
+    assert len(lesson.blocks_of("tryit")) >= 2, "at least two try-it presets"
+    assert len(lesson.blocks_of("predict")) == 1, "one predict-then-run question"
+    exercises = lesson.blocks_of("exercise")
+    assert len(exercises) >= 2
+    assert any(e.header.get("breaks") for e in exercises), "an exercise that breaks an assumption"
+    if slug != "00_introduction":
+        assert lesson.blocks_of("proof"), "the proof sketch of the lesson's theorem"
+    assert page.count('class="predict"') == 1 and 'class="answer" hidden' in page
+    assert page.count('class="exercise"') == len(exercises)
+    assert 'id="lab-frame"' in page  # the lab panel beside the text
+
+
+def test_several_exercises_break_an_assumption_and_ask_about_V() -> None:
+    breaking = [
+        (x.slug, e.id) for x in LESSONS for e in x.blocks_of("exercise") if e.header.get("breaks")
+    ]
+    assert len(breaking) >= len(LESSONS)
+    about_v = [
+        (x.slug, e.id)
+        for x in LESSONS
+        for e in x.blocks_of("exercise")
+        if e.header.get("breaks") and "V(t)" in e.body
+    ]
+    assert len(about_v) >= min(8, len(LESSONS)), about_v
+
+
+@pytest.mark.parametrize("slug", [x.slug for x in LESSONS])
+def test_lesson_page_is_offline(slug: str) -> None:
+    page = lessons_mod.render_lesson(BY_SLUG[slug], lessons=LESSONS)
+    parser = _Links()
+    parser.feed(page)
+    assert parser.urls, "the page links its CSS and script"
+    external = [(where, u) for where, u in parser.urls if not _is_local(u)]
+    assert not external, external
+    assert not re.search(
+        r"\b(https?:)?//(?!127\.0\.0\.1|localhost)[\w.-]+\.\w+/",
+        page.replace('xmlns="http://www.w3.org/1998/Math/MathML"', ""),
+    )
+
+
+def test_static_assets_are_offline_and_the_math_font_is_vendored() -> None:
+    css = (ROOT / "static/css/lessons.css").read_text()
+    js = (ROOT / "static/lessons/lessons.js").read_text()
+    urls = re.findall(r"url\(([^)]+)\)", css)
+    assert urls and all(not re.match(r"['\"]?(https?:)?//", u) for u in urls), urls
+    for u in urls:
+        assert (ROOT / "static/css" / u.strip("'\"")).resolve().is_file(), u
+    assert not re.search(r"https?://", js)
+    font = ROOT / "static/vendor/noto-sans-math/NotoSansMath-Regular.woff2"
+    assert font.read_bytes()[:4] == b"wOF2"
+    assert "Open Font License" in (font.parent / "LICENSE").read_text()
+
+
+def test_index_lists_every_lesson_in_order() -> None:
+    page = lessons_mod.render_index(LESSONS, lessons_mod.Site(lessons_url="/learn"))
+    hrefs = re.findall(r'href="/learn/([^"]+)"', page)
+    assert hrefs == [x.slug for x in LESSONS]
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def _pending_or_state(preset: lessons_mod.Preset) -> dict:
+    try:
+        return lessons_mod.preset_state(preset)
+    except lessons_mod.PendingPresetError as ex:
+        msg = f"PENDING {preset.where} ({preset.label!r}): waits for {', '.join(ex.missing)}"
+        warnings.warn(msg, PendingPresetWarning, stacklevel=1)
+        pytest.skip(msg)
+
+
+def _run(state: dict, controller: dict | None = None) -> Trace:
+    sc = scenario_from_dict(state["scenario"])
+    if controller is None:
+        return Simulation(sc).run()
+    return Simulation(sc, controller=controller["name"], params=controller["params"]).run()
+
+
+@pytest.mark.parametrize(("slug", "preset"), PRESETS, ids=[f"{s}:{p.id}" for s, p in PRESETS])
+def test_preset_loads_and_runs_headless(slug: str, preset: lessons_mod.Preset) -> None:
+    state = _pending_or_state(preset)
+    trace = _run(state)
+    if preset.expect == "diverge":
+        assert trace.status != "ok", f"{preset.where} is meant to diverge but ran to the end"
+    else:
+        assert trace.status == "ok", f"{preset.where}: {trace.status}: {trace.message}"
+        assert np.all(np.isfinite(np.asarray(trace.q)))
+    if state["compare"]:
+        other = _run(state, state["compare"])
+        assert other.status == "ok", f"{preset.where} compare: {other.status}: {other.message}"
+    # the lab link carries exactly this state
+    url = lessons_mod.lab_url(preset, "http://127.0.0.1:9")
+    ws = urllib.parse.parse_qs(urllib.parse.urlsplit(url).query)["websocket"][0]
+    code = code_from_request_path(
+        urllib.parse.urlsplit(ws).path + "?" + urllib.parse.urlsplit(ws).query
+    )
+    assert code is not None and decode_state(code) == state
+
+
+def test_pending_presets_are_listed_by_name() -> None:
+    """Not a skip: a summary of what the lessons still wait for, printed as warnings."""
+    pending = {}
+    for _, p in PRESETS:
+        missing = lessons_mod.missing_for(p)
+        if missing:
+            pending[p.where] = missing
+    for where, missing in pending.items():
+        warnings.warn(
+            f"PENDING {where}: waits for {', '.join(missing)}", PendingPresetWarning, stacklevel=1
+        )
+    # everything the foundation provides must resolve: only laws 5-14 may be pending
+    for where, missing in pending.items():
+        lesson = where.split(",")[0].removeprefix("lesson ")
+        assert int(lesson[:2]) >= 5, (
+            f"{where} waits for {missing}, but its lesson uses the foundation"
+        )
+
+
+# --------------------------------------------------------------------------- predict, then run
+# Each question's revealed answer is a claim about the run; these functions check it on the
+# simulated plant. A predict question whose preset runs must have a check here.
+
+
+def _final_err(tr: Trace) -> float:
+    return float(np.linalg.norm(np.asarray(tr.e)[-1]))
+
+
+def _rms(tr: Trace) -> float:
+    e = np.asarray(tr.e)
+    return float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
+
+
+def _claim_00(state: dict, tr: Trace) -> None:
+    V, dq = np.asarray(tr.V), np.asarray(tr.dq)
+    assert np.ptp(V) < 1e-6 * V[0]  # flat to the integrator's precision
+    assert np.ptp(dq[:, 0]) > 1.0  # while the shoulder's speed changes a lot
+
+
+CLAIMS: dict[tuple[str, str], Callable[[dict, Trace], None]] = {
+    ("00_introduction", "energy"): _claim_00,
+}
+
+
+PREDICTS = [(x.slug, b) for x in LESSONS for b in x.blocks_of("predict")]
+
+
+@pytest.mark.parametrize(("slug", "block"), PREDICTS, ids=[f"{s}:{b.id}" for s, b in PREDICTS])
+def test_predict_answer_is_what_the_run_shows(slug: str, block: lessons_mod.Block) -> None:
+    assert block.preset is not None
+    state = _pending_or_state(block.preset)
+    claim = CLAIMS.get((slug, block.id))
+    assert claim is not None, f"write the check of {slug}:{block.id}'s answer in CLAIMS"
+    claim(state, _run(state))
+
+
+# --------------------------------------------------------------------------- the renderer
+
+
+def test_math_inline_display_and_plain_dollars() -> None:
+    out = render_markdown(
+        "Costs $5 or $6. Error $e = q - q_d$, and\n\n$$\nV = \\tfrac12 x^\\top P x\n$$\n"
+    )
+    assert "Costs $5 or $6." in out
+    assert out.count("<math") == 2 and '<div class="math-display"><math' in out
+    assert "<msub><mi>q</mi><mi>d</mi></msub>" in out
+    assert render_markdown("a \\$ sign") == "<p>a $ sign</p>\n"
+    assert "<math" not in render_markdown("`$x$` in code")
+
+
+def test_math_errors_name_the_command_and_the_line() -> None:
+    with pytest.raises(MathError, match=r"lesson.md, line 3: unknown LaTeX command \\eqref"):
+        render_markdown("one\n\ntwo $\\eqref{x}$", source="lesson.md")
+    with pytest.raises(MathError, match="cannot render the formula"):
+        render_math("\\frac{a}{")
+    assert 'width="-0.1667em"' in render_math("a\\!b")  # MathML Core has no named spaces
+
+
+def _lesson(tmp_path: Path, body: str, name: str = "50_test.md") -> lessons_mod.Lesson:
+    p = tmp_path / name
+    p.write_text('+++\ntitle = "T"\nsummary = "S"\n+++\n' + body)
+    return lessons_mod.load_lesson(p)
+
+
+@pytest.mark.parametrize(
+    ("body", "message"),
+    [
+        ("::: quiz\nx\n:::\n", r"50_test.md:5: unknown block '::: quiz'; use tryit"),
+        ("::: proof\nopen\n", r"50_test.md:5: '::: proof' is never closed"),
+        (
+            '::: tryit a\nlabel = "x"\nscenario = "02_planar2_pd_gravity_offset"\ncolor = 1\n:::\n',
+            r"unknown preset field\(s\) color",
+        ),
+        ('::: tryit a\nscenario = "02_planar2_pd_gravity_offset"\n:::\n', r"needs a label"),
+        ('::: predict q\npreset = "a"\n\nWhat?\n:::\n', r"needs a '--- answer' section"),
+        (
+            '::: predict q\npreset = "nope"\n\nWhat?\n--- answer\nThis.\n:::\n',
+            r"preset 'nope' is not a tryit block of this lesson",
+        ),
+        (
+            "::: exercise\nText\n--- answer\nNo.\n:::\n",
+            r"'--- answer' in a exercise block; allowed: --- hint",
+        ),
+        ("::: exercise\nlevel = 3\n\nText\n:::\n", r"unknown field\(s\) level in a exercise block"),
+        (
+            '::: tryit a\nlabel = "x"\nscenario = "02_planar2_pd_gravity_offset"\n'
+            'speed = "9×"\n:::\n',
+            r"speed is one of",
+        ),
+    ],
+)
+def test_bad_blocks_are_errors_that_point_at_the_line(
+    tmp_path: Path, body: str, message: str
+) -> None:
+    with pytest.raises(lessons_mod.LessonError, match=message):
+        _lesson(tmp_path, body)
+
+
+def test_a_wrong_preset_is_an_error_not_a_pending(tmp_path: Path) -> None:
+    lesson = _lesson(
+        tmp_path,
+        '::: tryit a\nlabel = "x"\nscenario = "02_planar2_pd_gravity_offset"\n'
+        "params = { K_P = -1.0 }\n:::\n",
+    )
+    with pytest.raises(lessons_mod.LessonError, match=r"preset 'a'.*K_P"):
+        lessons_mod.preset_state(lesson.presets[0])
+
+
+def test_pending_preset_renders_a_disabled_button_naming_what_it_waits_for(tmp_path: Path) -> None:
+    lesson = _lesson(
+        tmp_path,
+        '::: tryit a\nlabel = "Later"\ncontroller = "no_such_law"\n:::\n\n'
+        '::: tryit b\nlabel = "Mode"\nscenario = "02_planar2_pd_gravity_offset"\n'
+        'override = { limits = { torque = "warp" }, robot = "octopus" }\n:::\n',
+    )
+    a, b = lesson.presets
+    with pytest.raises(lessons_mod.PendingPresetError) as ex:
+        lessons_mod.preset_state(a)
+    assert ex.value.missing == ["controller no_such_law"]
+    assert lessons_mod.missing_for(b) == ["robot octopus", "torque-limit mode warp"]
+    page = lessons_mod.render_body(lesson)
+    assert page.count("disabled>◷") == 2 and "waits for controller no_such_law" in page
+
+
+def test_preset_overrides_merge_and_a_new_trajectory_type_replaces(tmp_path: Path) -> None:
+    lesson = _lesson(
+        tmp_path,
+        '::: tryit a\nlabel = "x"\nscenario = "03_planar2_pd_gravity_payload"\n'
+        'controller = "computed_torque"\nparams = { omega = 7.0 }\n'
+        "[override.payload.true]\nmass = 2.5\n"
+        '[override.trajectory]\ntype = "sinusoid"\namplitude = 0.2\nfrequency = 0.5\n:::\n',
+    )
+    sc = lessons_mod.preset_state(lesson.presets[0])["scenario"]
+    assert sc["payload"]["true"]["mass"] == 2.5 and sc["payload"]["believed"]["mass"] == 0.0
+    assert sc["controller"] == {"name": "computed_torque", "params": {"omega": 7.0}}
+    assert sc["trajectory"]["type"] == "sinusoid" and "target" not in sc["trajectory"]
+
+
+def test_a_preset_without_scenario_uses_the_catalog_scenario_of_its_controller(
+    tmp_path: Path,
+) -> None:
+    lesson = _lesson(
+        tmp_path, '::: tryit a\nlabel = "x"\ncontroller = "task_space_id"\nrobot = "planar2"\n:::\n'
+    )
+    assert (
+        lessons_mod.preset_state(lesson.presets[0])["scenario"]["name"]
+        == "09_planar2_task_space_line"
+    )
