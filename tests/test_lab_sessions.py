@@ -223,7 +223,7 @@ def test_controller_switch_mid_run_regenerates_the_gain_panel(lab):
         "the ω slider",
     )
     with pytest.raises(KeyError):
-        tab.find("K_P [N·m/rad]")  # PD's panel is gone
+        tab.find("K_P [N·m/rad]", timeout=0.0)  # PD's panel is gone
     tab.set("ω [rad/s]", 7.0, "GuiSliderMessage")
     wait_until(lambda: s.sim.controller.params.omega == 7.0, 5, "ω")
     tab.close_threadsafe()

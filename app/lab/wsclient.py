@@ -115,17 +115,22 @@ class LabClient:
             self.arm_windows += 1
 
     # ------------------------------------------------------------------ GUI access
-    def find(self, label: str, kind: str | None = None) -> str:
-        """uuid of the (last added) GUI element with this label (and message type)."""
-        hits = [
-            u
-            for u, el in self.gui.items()
-            if el["props"].get("label") == label and (kind is None or el["type"] == kind)
-        ]
-        if not hits:
-            labels = sorted({str(el["props"].get("label")) for el in self.gui.values()})
-            raise KeyError(f"no GUI element labelled {label!r}; labels: {labels}")
-        return hits[-1]
+    def find(self, label: str, kind: str | None = None, timeout: float = 5.0) -> str:
+        """uuid of the (last added) GUI element with this label (and message type); waits up to
+        ``timeout`` s for it to arrive."""
+        t0 = time.perf_counter()
+        while True:
+            hits = [
+                u
+                for u, el in list(self.gui.items())
+                if el["props"].get("label") == label and (kind is None or el["type"] == kind)
+            ]
+            if hits:
+                return hits[-1]
+            if time.perf_counter() - t0 > timeout:
+                labels = sorted({str(el["props"].get("label")) for el in self.gui.values()})
+                raise KeyError(f"no GUI element labelled {label!r}; labels: {labels}")
+            time.sleep(0.01)
 
     def value(self, label: str, kind: str | None = None) -> Any:
         return self.gui[self.find(label, kind)]["value"]
