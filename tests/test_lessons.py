@@ -242,8 +242,45 @@ def _claim_00(state: dict, tr: Trace) -> None:
     assert np.ptp(dq[:, 0]) > 1.0  # while the shoulder's speed changes a lot
 
 
+def _claim_01(state: dict, tr: Trace) -> None:
+    soft = state["scenario"] | {"controller": {"name": "pd", "params": {"K_P": 100.0, "K_D": 20.0}}}
+    ratio = _final_err(_run({"scenario": soft})) / _final_err(tr)
+    assert 3.5 < ratio < 5.5, ratio  # "about a quarter" (the answer quotes 4.5)
+    assert _final_err(tr) > 0.01  # but never zero
+
+
+def _claim_02(state: dict, tr: Trace) -> None:
+    sag = np.asarray(_run({"scenario": _catalog("03_planar2_pd_gravity_payload")}).e)[-1]
+    e = np.asarray(tr.e)[-1]
+    assert sag[0] < -0.05 and e[0] > 0.03, (sag, e)  # the other side of the target
+    assert np.ptp(np.asarray(tr.q)[-200:], axis=0).max() < 1e-3  # at rest, not drifting
+
+
+def _claim_03(state: dict, tr: Trace) -> None:
+    slow = _run({"scenario": _catalog("05_planar2_computed_torque_payload")})
+    peak, peak_slow = np.abs(np.asarray(tr.e)).max(), np.abs(np.asarray(slow.e)).max()
+    assert 0.8 < peak_slow < 1.0 and 0.35 < peak < 0.5, (peak_slow, peak)
+    assert 1.7 < peak_slow / peak < 3.0  # roughly halves, clearly not a quarter
+
+
+def _claim_04(state: dict, tr: Trace) -> None:
+    e, q = np.asarray(tr.e)[-1], np.asarray(tr.q)[-1]
+    assert abs(np.linalg.norm(e) - 0.30) < 0.02 and abs(q[1]) < 0.1  # stretched, 0.3 m short
+    assert tr.signals["near_singular"][-1] == 1.0
+
+
+def _catalog(name: str) -> dict:
+    from scenes.scenario import load_scenario, scenario_to_dict
+
+    return scenario_to_dict(load_scenario(name))
+
+
 CLAIMS: dict[tuple[str, str], Callable[[dict, Trace], None]] = {
     ("00_introduction", "energy"): _claim_00,
+    ("01_pd_gravity_offset", "quarter"): _claim_01,
+    ("02_gravity_compensation", "overcompensate"): _claim_02,
+    ("03_inverse_dynamics", "double_omega"): _claim_03,
+    ("04_task_space", "unreachable"): _claim_04,
 }
 
 
