@@ -1,4 +1,4 @@
-"""Unit tests of laws 10–14 and the torque-limit block (no simulator: Pinocchio and numpy only)."""
+"""Unit tests of laws 10–14 and the torque-limit block (no simulation run: models and numpy)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controllers import saturation
+from controllers.base import (
+    ParamError,
+    Reference,
+    State,
+    Truth,
+    get_controller_class,
+    make_controller,
+)
+from controllers.model import Payload, RobotModel
 from controllers.saturation import (
     SaturationError,
     clip_torque,
@@ -18,6 +27,7 @@ from controllers.saturation import (
     qp_torque,
     weighting_matrix,
 )
+from scenes.robots import build_robot
 
 # --------------------------------------------------------------------------- law 11: the QP
 
@@ -133,3 +143,77 @@ def test_qp_fits_the_control_period() -> None:
         per_step = (time.perf_counter() - t0) / len(taus)
         assert per_step < 5e-4, f"{n} joints: {per_step * 1e6:.0f} µs per QP"
     assert saturation.QP_SOLVER == "daqp"
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+OURS = ("sliding_mode",)
+
+
+def planar2(payload: float = 0.0) -> RobotModel:
+    return build_robot("planar2").truth.with_payload(Payload(mass=payload))
+
+
+def state_ref(n: int, seed: int) -> tuple[State, Reference]:
+    rng = np.random.default_rng(seed)
+    q, dq = rng.uniform(-1.5, 1.5, n), rng.uniform(-1, 1, n)
+    ref = Reference(q_d=rng.uniform(-1, 1, n), dq_d=rng.uniform(-1, 1, n), ddq_d=rng.normal(size=n))
+    return State(0.0, q, dq, np.zeros(n)), ref
+
+
+@pytest.mark.parametrize("name", OURS)
+def test_registered_with_schema_law_and_guarantee(name: str) -> None:
+    d = get_controller_class(name).describe()
+    assert d["summary"] and d["law"] and d["params"] and d["guarantee"]
+    for spec in d["params"].values():
+        assert spec["unit"] is not None and spec["help"]
+
+
+# --------------------------------------------------------------------------- law 13
+
+
+def test_sat_is_linear_inside_the_layer_and_sign_outside() -> None:
+    from controllers.sliding_mode import sat
+
+    s = np.array([-2.0, -0.05, 0.0, 0.05, 2.0])
+    assert np.allclose(sat(s, 0.1), [-1, -0.5, 0, 0.5, 1])
+    assert np.array_equal(sat(s, 0.0), np.sign(s))
+
+
+def test_sliding_mode_torque_is_the_law() -> None:
+    """τ = M̂a + Ĉv + ĝ − K sat(s/Φ) with s = ė + λe, v = q̇_d − λe, a = q̈_d − λė."""
+    m = planar2()
+    c = make_controller("sliding_mode", m, {"K": [7.0, 3.0], "Phi": 0.2, "Lambda": 4.0})
+    for seed in range(5):
+        st_, ref = state_ref(2, seed)
+        e, de = st_.q - ref.q_d, st_.dq - ref.dq_d
+        s, v, a = de + 4 * e, ref.dq_d - 4 * e, ref.ddq_d - 4 * de
+        want = m.M(st_.q) @ a + m.C(st_.q, st_.dq) @ v + m.g(st_.q)
+        want -= np.array([7.0, 3.0]) * np.clip(s / 0.2, -1, 1)
+        assert np.allclose(c.torque(st_, ref), want, atol=1e-12)
+
+
+def test_sliding_mode_certificate_with_exact_and_wrong_models() -> None:
+    """V = ½sᵀMs; the bound −sᵀK sat + Σ|s_i||d_i| is ≥ the exact V̇ = −sᵀK sat + sᵀd."""
+    true = planar2(0.5)
+    for believed, zero_d in ((true, True), (planar2(0.0), False)):
+        c = make_controller("sliding_mode", believed, {"K": 20.0, "Phi": 0.1})
+        st_, ref = state_ref(2, 3)
+        c.torque(st_, ref)
+        truth = Truth(true, st_.q, st_.dq, np.zeros(2))
+        V, bound = c.lyapunov(st_, ref, truth)
+        s, d = c.model_error(truth, ref)
+        assert V == pytest.approx(0.5 * s @ true.M(st_.q) @ s)
+        exact = -s @ (20.0 * np.clip(s / 0.1, -1, 1)) + s @ d
+        assert bound >= exact - 1e-12
+        assert (np.abs(d).max() < 1e-12) == zero_d
+        sig = c.signals()
+        assert set(sig) == set(c.signal_names()) and "d_over_K" in sig
+
+
+def test_sliding_mode_rejects_bad_gains() -> None:
+    with pytest.raises(ParamError, match="'Phi'.*outside the allowed range"):
+        make_controller("sliding_mode", planar2(), {"Phi": -0.1})
+    with pytest.raises(ParamError, match="expected 1 or 2 numbers"):
+        make_controller("sliding_mode", planar2(), {"K": [1.0, 2.0, 3.0]})
