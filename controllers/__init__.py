@@ -16,6 +16,9 @@ _FAMILIES: tuple[str, ...] = (
     "adaptive",
     "passivity",
     "passivity_adaptive",
+    "sliding_mode",
+    "interaction",
+    "impedance",
 )
 
 for _m in _FAMILIES:
