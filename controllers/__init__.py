@@ -17,6 +17,8 @@ _FAMILIES: tuple[str, ...] = (
     "passivity",
     "passivity_adaptive",
     "sliding_mode",
+    "interaction",
+    "impedance",
 )
 
 for _m in _FAMILIES:

@@ -77,6 +77,9 @@ class State:
     q: np.ndarray  # (nv,) rad
     dq: np.ndarray  # (nv,) rad/s
     ddq: np.ndarray  # (nv,) rad/s², the plant's last acceleration (for laws that need it)
+    # (6,) the measured wrench the environment applies at the end-effector frame, world axes,
+    # moment about the frame origin [F (N); M (N·m)]; None when the scene has no force sensor
+    force: np.ndarray | None = None
 
 
 @dataclass(slots=True)

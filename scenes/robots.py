@@ -24,16 +24,19 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 import pinocchio as pin
 
 from controllers.model import Payload, RobotModel
+from scenes import interaction
 
 __all__ = [
     "INTEGRATORS",
     "ROBOTS",
+    "SCENES",
     "BuildError",
     "Robot",
     "RobotSpec",
@@ -42,6 +45,7 @@ __all__ = [
     "build_robot",
     "get_robot_spec",
     "robot_names",
+    "scene_names",
 ]
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -85,6 +89,8 @@ class RobotSpec:
     # (parent link, xyz) of an ee link to add to the URDF, for files without a tip frame
     add_ee_link: tuple[str, tuple[float, float, float]] | None = None
     floor_z: float = 0.0  # m, height of the floor plane (below the reach of hanging arms)
+    # an interaction scene (scenes/interaction.py: springs, walls, the force sensor); None: an arm
+    interaction: Any = None
 
 
 ROBOTS: dict[str, RobotSpec] = {
@@ -142,18 +148,29 @@ ROBOTS: dict[str, RobotSpec] = {
 }
 
 
+# Interaction scenes: a robot plus what it touches and a force sensor (scenes/interaction.py).
+# Kept apart from ROBOTS, the rigid-body arms whose properties tests/test_robots.py certifies.
+SCENES: dict[str, RobotSpec] = {s.name: s for s in interaction.scene_specs(RobotSpec)}
+
+
 def robot_names() -> list[str]:
     """The catalog's robot names, in catalog order."""
     return list(ROBOTS)
 
 
+def scene_names() -> list[str]:
+    """The interaction scenes' names (they work wherever a robot name does)."""
+    return list(SCENES)
+
+
 def get_robot_spec(name: str) -> RobotSpec:
-    """The catalog entry ``name``; UnknownRobotError lists the valid names."""
+    """The catalog entry ``name`` (an arm or an interaction scene); the error lists both."""
     try:
-        return ROBOTS[name]
+        return ROBOTS[name] if name in ROBOTS else SCENES[name]
     except (KeyError, TypeError):
         raise UnknownRobotError(
-            f"unknown robot {name!r}; the catalog has: {', '.join(ROBOTS)}"
+            f"unknown robot {name!r}; the catalog has: {', '.join(ROBOTS)}; "
+            f"interaction scenes: {', '.join(SCENES)}"
         ) from None
 
 
@@ -204,6 +221,8 @@ def _urdf_text(spec: RobotSpec) -> str:
         ET.SubElement(joint, "parent", link=parent)
         ET.SubElement(joint, "child", link=spec.ee_frame)
         ET.SubElement(joint, "origin", xyz=" ".join(map(str, xyz)), rpy="0 0 0")
+    if spec.interaction is not None:
+        spec.interaction.edit_urdf(robot, spec.ee_frame)
     return ET.tostring(robot, encoding="unicode")
 
 
@@ -276,6 +295,8 @@ def _base(name: str) -> _Base:
     )
     world.add_light(name="key", pos=[1.0, -2.0, 4.0], dir=[-0.2, 0.4, -1.0])
     world.add_light(name="fill", pos=[-2.0, 2.0, 3.0], dir=[0.5, -0.5, -1.0], diffuse=[0.3] * 3)
+    if spec.interaction is not None:
+        spec.interaction.edit_spec(mj_spec, spec.ee_frame)
     mj_model = mj_spec.compile()
     payload_body = payload.id
     # The payload's com and orientation change at run time: let MuJoCo never assume the
@@ -321,6 +342,21 @@ class Robot:
     armature: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (nv,) kg m²
     damping: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (nv,) N·m·s/rad: B_damp
     friction: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (nv,) N·m (frictionloss)
+    # interaction scenes only: the resolved environment, and the force sensor (see
+    # scenes/interaction.py): sense(d) -> (wrench on the ee (6,), scene signals)
+    environment: interaction.Environment | None = None
+    sense: interaction.Sensor | None = None
+
+    def set_environment(self, **values: float) -> None:
+        """Change the environment now (e.g. ``stiffness=100.0``); keeps the other fields."""
+        scene = self.spec.interaction
+        if scene is None:
+            raise BuildError(
+                f"{self.spec.name} has no environment; interaction scenes: {', '.join(SCENES)}"
+            )
+        env = scene.resolve({**interaction.environment_values(self.environment), **values})
+        scene.configure(self.mj_model, env)
+        self.environment = env
 
     def set_plant_payload(self, payload: Payload) -> None:
         """Change the plant's payload now (no recompile) and keep ``truth`` in step."""
@@ -367,13 +403,15 @@ def build_robot(
     timestep: float = 0.001,
     integrator: str = "RK4",
     link_mass_scale: float = 1.0,
+    environment: interaction.Environment | dict[str, Any] | None = None,
 ) -> Robot:
     """Build a catalog robot: MuJoCo plant + Pinocchio truth and nominal models.
 
     armature (kg m²), damping (N·m·s/rad) and friction (N·m, MuJoCo ``frictionloss``) are a
     scalar or one value per joint; they are set on the MuJoCo joints, and the armature on
     both Pinocchio models too (it is part of M). The controller models ignore damping and
-    friction. ``gravity`` switches g = 9.81 m/s² along −z in both engines.
+    friction. ``gravity`` switches g = 9.81 m/s² along −z in both engines. ``environment``
+    (interaction scenes only) overrides the scene's default environment.
     """
     spec = get_robot_spec(name)
     if integrator not in INTEGRATORS:
@@ -417,4 +455,16 @@ def build_robot(
         friction=friction_v,
     )
     robot.set_plant_payload(payload_true)
+    scene = spec.interaction
+    if scene is not None:
+        try:
+            robot.environment = scene.resolve(environment)
+        except interaction.InteractionError as ex:
+            raise BuildError(f"{name}: {ex}") from None
+        scene.configure(mj_model, robot.environment)
+        robot.sense = scene.sensor(mj_model, spec.ee_frame)
+    elif any(v is not None for v in interaction.environment_values(environment).values()):
+        raise BuildError(
+            f"{name} has no environment to set; interaction scenes: {', '.join(SCENES)}"
+        )
     return robot

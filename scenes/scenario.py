@@ -36,6 +36,7 @@ import tomli_w
 from controllers.base import ParamError, get_controller_class, params_from_dict
 from controllers.model import Payload
 from scenes import robots, trajectories
+from scenes.interaction import ENVIRONMENT_FIELDS, Environment
 
 CATALOG_DIR = Path(__file__).parent / "catalog"
 
@@ -142,6 +143,8 @@ class Scenario:
     disturbance: Disturbance = field(default_factory=Disturbance)
     events: tuple[Event, ...] = ()
     metrics: Metrics = field(default_factory=Metrics)
+    # interaction scenes (two_mass, ur5_wall): what the robot touches; None fields: the default
+    environment: Environment = field(default_factory=Environment)
 
     @property
     def control_period(self) -> float:
@@ -444,6 +447,23 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
     metrics = Metrics(settle_tol=me.number("settle_tol", 0.01, lo=0.0, strict_lo=True))
     me.finish()
 
+    en = top.table("environment")
+    env_raw = {k: v for k in ENVIRONMENT_FIELDS if (v := en.raw(k)) is not None}
+    en.finish()
+    environment = Environment()
+    if env_raw:
+        scene = robots.get_robot_spec(robot).interaction
+        if scene is None:
+            raise ScenarioError(
+                f"scenario field 'environment': robot {robot!r} touches nothing; "
+                f"interaction scenes: {', '.join(robots.scene_names())}"
+            )
+        try:
+            scene.resolve(env_raw)
+        except ValueError as ex:
+            raise ScenarioError(f"scenario field 'environment': {ex}") from None
+        environment = Environment(**{k: float(v) for k, v in env_raw.items()})
+
     sc_name = top.string("name", name or "scenario")
     title = top.string("title", "")
     description = top.string("description", "")
@@ -472,6 +492,7 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
         disturbance=disturbance,
         events=tuple(sorted(events, key=lambda e: e.t)),
         metrics=metrics,
+        environment=environment,
     )
 
 
@@ -507,6 +528,9 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
     for key in ("physics", "control", "limits", "noise", "disturbance", "metrics"):
         table = {k: _plain(v) for k, v in dataclasses.asdict(getattr(sc, key)).items()}
         d[key] = {k: v for k, v in table.items() if v is not None and v != math.inf}
+    env = {k: v for k, v in dataclasses.asdict(sc.environment).items() if v is not None}
+    if env:
+        d["environment"] = env
     evs = []
     for e in sc.events:
         ed: dict[str, Any] = {"t": e.t, "push_duration": e.push_duration}

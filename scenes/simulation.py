@@ -69,6 +69,7 @@ class Simulation:
             timestep=ph.dt,
             integrator=ph.integrator,
             link_mass_scale=sc.link_mass_scale,
+            environment=sc.environment,
         )
         self.nv = nv = self.robot.nv
         self.m = self.robot.mj_model
@@ -109,6 +110,7 @@ class Simulation:
         self._joint_ref = self.trajectory.space == "joint"
         self._noisy = sc.noise.q_std > 0 or sc.noise.dq_std > 0
         self._shape = (nv,)
+        self._sense = self.robot.sense  # interaction scenes: the force sensor, else None
         self._truth = Truth(self.robot.truth, d.qpos.copy(), d.qvel.copy(), self.B_damp)
         self.status = OK
         self.message = ""
@@ -151,6 +153,10 @@ class Simulation:
     def set_payload_believed(self, payload: Payload) -> None:
         self.robot.set_believed_payload(payload)
         self.controller.set_model(self.robot.nominal)
+
+    def set_environment(self, **values: float) -> None:
+        """Interaction scenes: change what the robot touches (``stiffness=100.0`` ...) now."""
+        self.robot.set_environment(**values)
 
     def push(self, torque: Any, duration: float = 0.05) -> None:
         """A disturbance impulse: ``torque`` (N·m per joint) for ``duration`` seconds from now."""
@@ -215,6 +221,9 @@ class Simulation:
             state = State(t, qm, dqm, d.qacc.copy())
         else:
             state = State(t, q, dq, d.qacc.copy())
+        sensed = None
+        if self._sense is not None:  # the wrench at the end effector, and the scene's signals
+            state.force, sensed = self._sense(d)
         if self.delay_steps:
             self._meas.append(state)
             state = self._meas[0]
@@ -229,6 +238,8 @@ class Simulation:
             tau_cmd = ctrl.torque(state, ref)
             V, Vdot_bound = ctrl.lyapunov(state, ref, truth)
             signals = ctrl.signals()
+            if sensed:
+                signals = {**signals, **sensed}
         except Exception as ex:
             where = traceback.extract_tb(ex.__traceback__)[-1]
             return self._fail(
@@ -340,10 +351,15 @@ class Simulation:
         q, dq = d.qpos.copy(), d.qvel.copy()
         ref = self.reference(t)
         state = State(t, q, dq, d.qacc.copy())
+        sensed = None
+        if self._sense is not None:
+            state.force, sensed = self._sense(d)
         ctrl = self.controller
         try:
             V, bound = ctrl.lyapunov(state, ref, Truth(self.robot.truth, q, dq, self.B_damp))
             signals = ctrl.signals()
+            if sensed:
+                signals = {**signals, **sensed}
         except Exception:
             V, bound, signals = math.nan, math.nan, {}
         self._record(t, q, dq, ref, self.tau, self.tau, V, bound, signals)
