@@ -5,6 +5,8 @@
     motionlab list [robots|controllers|scenarios]
     motionlab bench [--robot ur5] [--steps N]
     motionlab serve [--host H] [--port P]
+    motionlab assignment check FILE
+    motionlab grade ASSIGNMENT SUBMISSION [--format json|gradescope|prairielearn] [--out DIR]
 
 ``run`` writes ``DIR/metrics.json``, ``DIR/trace.csv`` and ``DIR/plot.png``. Exit codes:
 0 the run finished, 1 it diverged or the controller failed (see metrics.json), 2 bad input.
@@ -172,6 +174,10 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=int, default=8000)
     s.add_argument("--workers", type=int, default=None)
     s.set_defaults(fn=cmd_serve)
+
+    from app.grading.cli import add_commands  # assignment check, grade (app/grading/cli.py)
+
+    add_commands(sub)
     return p
 
 

@@ -1,0 +1,466 @@
+"""The ``assignment.toml`` format: a frozen, validated :class:`Assignment`.
+
+An instructor writes the title and statement (markdown with ``$…$`` math), the scenarios
+(public ones the student sees, hidden ones only the grader runs), what is submitted (gains of
+an allowed controller, or a Python file with a controller of the student's own), the criteria,
+the deadline, the attempt limit and what the student sees before and after the deadline.
+``static/docs/assignments.md`` documents every field with a complete example. Every field is
+checked on load, and every referenced scenario is loaded and validated; a bad field raises
+:class:`AssignmentError` naming it (``assignment field 'scenarios[1].scenario': ...``).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.grading._table import AssignmentError, Table
+from app.grading.criteria import METRICS, SIGNAL_METRIC, Criterion, parse_criterion
+from app.grading.imports import import_forbidden
+from controllers.base import ParamError, get_controller_class, param_specs, params_from_dict
+from scenes.scenario import (
+    CATALOG_DIR,
+    Scenario,
+    ScenarioError,
+    catalog_names,
+    load_scenario,
+    scenario_from_dict,
+    scenario_to_dict,
+)
+
+__all__ = ["Assignment", "AssignmentError", "Limits", "ScenarioSpec", "SubmissionSpec"]
+
+KINDS = ("gains", "controller")
+LEVELS = ("none", "score", "feedback", "full")  # what a student sees of a scenario's results
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """The level shown to students for public and for hidden scenarios (one of LEVELS)."""
+
+    public: str = "full"
+    hidden: str = "score"
+
+    def level(self, public: bool) -> str:
+        return self.public if public else self.hidden
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Limits of one scenario run of a student's controller file (the sandbox)."""
+
+    cpu_seconds: float = 30.0  # CPU time of the student's process (RLIMIT_CPU)
+    wall_seconds: float = 60.0  # wall clock, then the process is killed
+    memory_mb: int = 1024  # address space the student's code may add to the libraries'
+    output_kb: int = 64  # captured stdout + stderr kept per run (the rest is cut)
+    max_output_kb: int = 1024  # printing more than this fails the run
+
+
+@dataclass(frozen=True)
+class SubmissionSpec:
+    kind: str  # "gains" or "controller"
+    settable: tuple[str, ...] | None = None  # gains: names the student may set (None: all)
+    fixed: Mapping[str, Any] = field(default_factory=dict)  # gains: set by the assignment
+    class_name: str | None = None  # controller: the class to grade if the file has several
+    forbidden_imports: tuple[str, ...] = ()  # controller: modules the file may not use
+    allowed_imports: tuple[str, ...] = ()  # controller: exceptions to forbidden_imports
+    filename: str | None = None  # controller: expected file name (e.g. "my_pd.py")
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    name: str  # used in criteria and results
+    title: str
+    public: bool
+    source: str  # catalog name, file path or "inline"
+    scenario: Scenario  # resolved, overrides applied, validated
+
+    @property
+    def path(self) -> Path | None:
+        p = Path(self.source)
+        return p if self.source != "inline" and p.suffix == ".toml" else None
+
+
+@dataclass(frozen=True)
+class Assignment:
+    id: str
+    title: str
+    statement: str  # markdown with $…$ / $$…$$ math
+    submission: SubmissionSpec
+    scenarios: tuple[ScenarioSpec, ...]
+    criteria: tuple[Criterion, ...]
+    allowed_controllers: tuple[str, ...] = ()
+    deadline: datetime | None = None  # aware (has a zone)
+    accept_late: bool = False
+    max_attempts: int | None = None  # None: unlimited
+    before_deadline: Visibility = field(default_factory=Visibility)
+    after_deadline: Visibility = field(default_factory=lambda: Visibility("full", "full"))
+    limits: Limits = field(default_factory=Limits)
+    path: str | None = None  # the file it was read from
+
+    # -- questions the web side and the grader ask -------------------------------------
+    def scenario(self, name: str) -> ScenarioSpec:
+        for s in self.scenarios:
+            if s.name == name:
+                return s
+        raise KeyError(f"no scenario {name!r}; scenarios: {', '.join(self.scenario_names)}")
+
+    @property
+    def scenario_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.scenarios)
+
+    @property
+    def public_scenarios(self) -> tuple[ScenarioSpec, ...]:
+        return tuple(s for s in self.scenarios if s.public)
+
+    @property
+    def hidden_scenarios(self) -> tuple[ScenarioSpec, ...]:
+        return tuple(s for s in self.scenarios if not s.public)
+
+    def criteria_for(self, scenario: str) -> tuple[Criterion, ...]:
+        return tuple(c for c in self.criteria if c.applies_to(scenario))
+
+    @property
+    def max_score(self) -> float:
+        return sum(c.points for s in self.scenarios for c in self.criteria_for(s.name))
+
+    def past_deadline(self, now: datetime | None = None) -> bool:
+        return self.deadline is not None and _now(now) > self.deadline
+
+    def visibility(self, now: datetime | None = None) -> Visibility:
+        return self.after_deadline if self.past_deadline(now) else self.before_deadline
+
+    def accepts(self, attempts_used: int, now: datetime | None = None) -> tuple[bool, str]:
+        """Whether one more submission is accepted now, and why not."""
+        if self.past_deadline(now) and not self.accept_late:
+            assert self.deadline is not None
+            return False, f"the deadline ({self.deadline.isoformat()}) has passed"
+        if self.max_attempts is not None and attempts_used >= self.max_attempts:
+            return False, f"all {self.max_attempts} attempts are used"
+        return True, ""
+
+    def import_forbidden(self, module: str) -> bool:
+        """Whether a controller file may not import ``module`` (the longest rule wins)."""
+        sub = self.submission
+        return import_forbidden(module, sub.forbidden_imports, sub.allowed_imports)
+
+    def private_paths(self) -> tuple[Path, ...]:
+        """What a student's code must not read: this file, its hidden scenario files and the
+        folders holding them (the sandbox leaves out a folder that holds its own code)."""
+        files = [Path(self.path).resolve()] if self.path else []
+        files += [s.path.resolve() for s in self.hidden_scenarios if s.path is not None]
+        return tuple(dict.fromkeys([*files, *(f.parent for f in files)]))
+
+
+def _now(now: datetime | None) -> datetime:
+    if now is None:
+        return datetime.now(UTC)
+    if now.tzinfo is None:
+        raise ValueError(f"'now' must carry a time zone, got {now.isoformat()}")
+    return now
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+def _deadline(t: Table) -> datetime | None:
+    v = t.raw("deadline", None)
+    if v is None:
+        return None
+    if isinstance(v, str):
+        try:
+            v = datetime.fromisoformat(v)
+        except ValueError:
+            raise t.fail("deadline", v, "an ISO 8601 date-time with a zone") from None
+    if not isinstance(v, datetime):
+        raise t.fail(
+            "deadline", v, "an ISO 8601 date-time with a zone, e.g. 2026-05-01T23:59:00+02:00"
+        )
+    if v.tzinfo is None:
+        raise t.fail("deadline", v.isoformat(), "a date-time with a zone (+02:00 or Z)")
+    return v
+
+
+def _visibility(t: Table, key: str, default: Visibility) -> Visibility:
+    sub = t.table(key)
+    vis = Visibility(
+        public=sub.string("public", default.public, choices=LEVELS),
+        hidden=sub.string("hidden", default.hidden, choices=LEVELS),
+    )
+    sub.finish()
+    return vis
+
+
+def _limits(t: Table) -> Limits:
+    d = Limits()
+    lim = Limits(
+        cpu_seconds=t.number("cpu_seconds", d.cpu_seconds, lo=0.0, strict=True),
+        wall_seconds=t.number("wall_seconds", d.wall_seconds, lo=0.0, strict=True),
+        memory_mb=t.integer("memory_mb", d.memory_mb, lo=16),
+        output_kb=t.integer("output_kb", d.output_kb, lo=1),
+        max_output_kb=t.integer("max_output_kb", d.max_output_kb, lo=1),
+    )
+    if lim.max_output_kb < lim.output_kb:
+        raise t.fail("max_output_kb", lim.max_output_kb, f"a value >= output_kb ({lim.output_kb})")
+    t.finish()
+    return lim
+
+
+def _merge(base: dict[str, Any], over: Mapping[str, Any], top: bool = True) -> dict[str, Any]:
+    """Deep-merge ``over`` into a copy of ``base`` (tables merge, other values replace).
+
+    A ``trajectory`` or ``controller`` table replaces the base's whole table: its fields only
+    make sense together (another ``type`` has other fields)."""
+    out = dict(base)
+    for k, v in over.items():
+        whole = top and k in ("trajectory", "controller")
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) and not whole:
+            out[k] = _merge(dict(out[k]), v, top=False)
+        else:
+            out[k] = v
+    return out
+
+
+def _drop_implicit_start(d: dict[str, Any]) -> dict[str, Any]:
+    """Forget a trajectory ``start``/``center`` that only echoes the initial state.
+
+    A loaded scenario writes its trajectory's start out in full; when an override then moves
+    the initial state, a start left behind would make the reference jump away from the arm.
+    """
+    from scenes.robots import build_robot
+
+    traj = dict(d.get("trajectory") or {})
+    robot = build_robot(str(d.get("robot", "planar2")))
+    q0 = (d.get("initial") or {}).get("q")
+    q0 = np.asarray(q0 if q0 is not None else robot.q_home, dtype=float)
+    x0 = robot.truth.ee_pose(q0)[0]
+    for key in ("start", "center"):
+        v = traj.get(key)
+        if v is not None and np.shape(v) in (q0.shape, x0.shape):
+            ref = q0 if np.shape(v) == q0.shape else x0
+            if np.allclose(v, ref, atol=1e-9):
+                del traj[key]
+    return {**d, "trajectory": traj} if traj else d
+
+
+def _scenario(t: Table, index: int, base_dir: Path) -> ScenarioSpec:
+    src = t.raw("scenario", None)
+    overrides = t.raw("overrides", {})
+    if not isinstance(overrides, Mapping):
+        raise t.fail("overrides", overrides, "a table of scenario fields")
+    where = t.name("scenario")
+    try:
+        if isinstance(src, str):
+            p = Path(src)
+            if src in catalog_names():
+                path, source = CATALOG_DIR / f"{src}.toml", src
+            else:
+                path = p if p.is_absolute() else base_dir / p
+                source = str(path)
+                if not path.exists():
+                    raise AssignmentError(
+                        f"assignment field '{where}': no scenario file {src!r} (looked in "
+                        f"{base_dir}); catalog scenarios: {', '.join(catalog_names())}"
+                    )
+            base = _drop_implicit_start(scenario_to_dict(load_scenario(path)))
+        elif isinstance(src, Mapping):
+            base, source = dict(src), "inline"
+        else:
+            raise t.fail("scenario", src, "a catalog name, a file path or an inline table")
+        sc = scenario_from_dict(_merge(base, overrides), name=str(base.get("name", "")))
+    except ScenarioError as ex:
+        raise AssignmentError(f"assignment field '{where}': {ex}") from None
+    name = t.string("name", sc.name if sc.name != "scenario" else f"scenario{index}")
+    if not _NAME.match(name):
+        raise t.fail("name", name, "a short name of letters, digits, '_', '-' or '.'")
+    spec = ScenarioSpec(
+        name=name,
+        title=t.string("title", sc.title or name),
+        public=t.boolean("public", True),
+        source=source,
+        scenario=sc,
+    )
+    t.finish()
+    return spec
+
+
+def _submission(t: Table, allowed: tuple[str, ...], scenarios: tuple[ScenarioSpec, ...]) -> Any:
+    kind = t.string("kind", None, choices=KINDS)
+    if kind is None:
+        raise t.error("kind", "is required: 'gains' or 'controller'")
+    if kind == "controller":
+        if allowed:
+            raise AssignmentError(
+                "assignment field 'allowed_controllers': applies to kind = 'gains'; a "
+                "'controller' submission brings its own law"
+            )
+        filename = t.string("filename")
+        if filename is not None and not re.match(r"^[A-Za-z_][A-Za-z0-9_]*\.py$", filename):
+            raise t.fail("filename", filename, "a Python file name like my_controller.py")
+        spec = SubmissionSpec(
+            kind=kind,
+            class_name=t.string("class"),
+            forbidden_imports=t.strings("forbidden_imports", ()),
+            allowed_imports=t.strings("allowed_imports", ()),
+            filename=filename,
+        )
+        t.finish()
+        return spec
+    if not allowed:
+        raise AssignmentError(
+            "assignment field 'allowed_controllers': kind = 'gains' needs at least one controller"
+        )
+    settable = t.strings("settable", None)
+    fixed = t.raw("fixed", {})
+    if not isinstance(fixed, Mapping):
+        raise t.fail("fixed", fixed, "a table of parameter values")
+    for name in allowed:
+        cls = get_controller_class(name)
+        specs = param_specs(cls.Params)
+        for key in (*(settable or ()), *fixed):
+            if key not in specs:
+                where = "settable" if key in (settable or ()) else "fixed"
+                raise t.error(
+                    where,
+                    f"controller {name!r} has no parameter {key!r}; it has: {', '.join(specs)}",
+                )
+        for s in scenarios:
+            nv = robot_nv(s.scenario.robot)
+            try:
+                params_from_dict(cls.Params, dict(fixed), nv)
+            except ParamError as ex:
+                raise t.error("fixed", str(ex)) from None
+            if cls.reference == "joint" and s.scenario.trajectory.space == "task":
+                raise AssignmentError(
+                    f"assignment field 'allowed_controllers': {name!r} tracks joint references, "
+                    f"but scenario {s.name!r} has a task-space trajectory"
+                )
+    spec = SubmissionSpec(kind=kind, settable=settable, fixed=dict(fixed))
+    t.finish()
+    return spec
+
+
+def assignment_from_dict(
+    data: Mapping[str, Any], *, base_dir: str | Path = ".", path: str | None = None, id: str = ""
+) -> Assignment:
+    """Validate plain data (parsed TOML) into an Assignment; errors name the field."""
+    top = Table(data, "")
+    title = top.required_string("title")
+    statement = top.required_string("statement")
+    allowed = top.strings("allowed_controllers", ())
+    for name in allowed:
+        try:
+            get_controller_class(name)
+        except ValueError as ex:
+            raise AssignmentError(f"assignment field 'allowed_controllers': {ex}") from None
+    raw_sc = top.raw("scenarios", None)
+    if not isinstance(raw_sc, list) or not raw_sc:
+        raise top.fail("scenarios", raw_sc, "at least one [[scenarios]] table")
+    scenarios = tuple(
+        _scenario(Table(s, f"scenarios[{i}]"), i, Path(base_dir)) for i, s in enumerate(raw_sc)
+    )
+    names = tuple(s.name for s in scenarios)
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise AssignmentError(
+            f"assignment field 'scenarios': names must be unique, repeated: {dup}"
+        )
+    submission = _submission(top.table("submission"), allowed, scenarios)
+    raw_cr = top.raw("criteria", None)
+    if not isinstance(raw_cr, list) or not raw_cr:
+        raise top.fail("criteria", raw_cr, "at least one [[criteria]] table")
+    criteria = tuple(
+        parse_criterion(Table(c, f"criteria[{i}]"), i, names) for i, c in enumerate(raw_cr)
+    )
+    for i, c in enumerate(criteria):
+        signal = c.metric and c.metric not in METRICS and SIGNAL_METRIC.match(c.metric)
+        if signal and submission.kind == "gains":
+            sig = c.metric.removeprefix("final_")
+            if all(sig not in _signal_names(n, scenarios[0].scenario) for n in allowed):
+                raise AssignmentError(
+                    f"assignment field 'criteria[{i}].metric': no allowed controller reports a "
+                    f"signal {sig!r}"
+                )
+    vis = top.table("visibility")
+    before = _visibility(vis, "before_deadline", Visibility("full", "score"))
+    after = _visibility(vis, "after_deadline", Visibility("full", "full"))
+    vis.finish()
+    ident = top.string("id", id or "assignment")
+    if not _NAME.match(ident):
+        raise top.fail("id", ident, "a short name of letters, digits, '_', '-' or '.'")
+    a = Assignment(
+        id=ident,
+        title=title,
+        statement=statement,
+        submission=submission,
+        scenarios=scenarios,
+        criteria=criteria,
+        allowed_controllers=allowed,
+        deadline=_deadline(top),
+        accept_late=top.boolean("accept_late", False),
+        max_attempts=top.integer("max_attempts", None, lo=1),
+        before_deadline=before,
+        after_deadline=after,
+        limits=_limits(top.table("limits")),
+        path=path,
+    )
+    top.finish()
+    if a.max_score <= 0 or not math.isfinite(a.max_score):
+        raise AssignmentError("assignment field 'criteria': the points add up to 0")
+    return a
+
+
+@functools.cache
+def robot_nv(robot: str) -> int:
+    """Number of joints of a catalog robot."""
+    from scenes.robots import build_robot
+
+    return build_robot(robot).nv
+
+
+def _signal_names(controller: str, sc: Scenario) -> tuple[str, ...]:
+    from scenes.simulation import Simulation
+
+    return Simulation(sc, controller=controller).controller.signal_names()
+
+
+def loads_assignment(
+    text: str, *, base_dir: str | Path = ".", id: str = "assignment"
+) -> Assignment:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as ex:
+        raise AssignmentError(f"assignment is not valid TOML: {ex}") from None
+    return assignment_from_dict(data, base_dir=base_dir, id=id)
+
+
+def load_assignment(path: str | Path) -> Assignment:
+    """Read and validate an assignment file; scenario paths are relative to its folder."""
+    p = Path(path)
+    if not p.is_file():
+        raise AssignmentError(f"no assignment file {str(path)!r}")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as ex:
+        raise AssignmentError(f"{p}: not valid TOML: {ex}") from None
+    try:
+        return assignment_from_dict(
+            data, base_dir=p.parent, path=str(p.resolve()), id=_slug(p.stem)
+        )
+    except AssignmentError as ex:
+        raise AssignmentError(f"{p}: {ex}") from None
+
+
+def _slug(stem: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", stem).strip("-.") or "assignment"
+    return s[:64]
