@@ -115,7 +115,8 @@ class AdaptiveBase(Controller):
         self._t_prev = math.nan
         self._projected = 0.0
         self._excite.reset()
-        self._sig = dict.fromkeys((*ThetaMonitor.NAMES, "excitation_min_eig"), math.nan)
+        names = (*ThetaMonitor.NAMES, "theta_err_identifiable", "excitation_min_eig")
+        self._sig = dict.fromkeys(names, math.nan)
         self._sig.update(projection_active=0.0, assumption_ok=math.nan)
 
     def _step_theta(self, grad: np.ndarray, dt: float) -> None:
@@ -141,12 +142,21 @@ class AdaptiveBase(Controller):
         if self.theta_in_model:
             self._est.set_theta(self.theta_hat)
 
+    def excite(self, q_d: np.ndarray, dq_d: np.ndarray, ddq_d: np.ndarray, dt: float) -> None:
+        """Add the reference's regressor Y(q_d, q̇_d, q̈_d) (adapted columns) for dt seconds.
+
+        Persistent excitation is a property of the reference (control-laws.md law 9), so the
+        level is computed from it, free of sensor noise and of the law's own error.
+        """
+        self._excite.add(self.model.Y(q_d, dq_d, ddq_d)[:, self._idx], dt)
+
     def _theta_energy(self, truth: Truth) -> float:
         """½θ̃ᵀΓθ̃ = ‖J_ℓ(θ̃)‖²_F/(2γ) over the adapted bodies (true θ); updates signals."""
         err = self._monitor.update(self.theta_hat, truth.model)
         s = self._sig
         s.update(self._monitor.values)
         s["excitation_min_eig"] = self._excite.level
+        s["theta_err_identifiable"] = float(np.linalg.norm(err[self._idx] @ self._excite.U))
         s["projection_active"] = self._projected
         # the proof needs the parameters that are not adapted to be exact
         rest = err[self._rest]
@@ -210,7 +220,7 @@ class AdaptiveID(AdaptiveBase):
             ddq = state.ddq if self.params.acceleration == "exact" else (dq - dq0) / dt
             Ys = self.model.Y(q0, dq0, ddq)[:, self._idx]  # Y does not depend on θ
             self._step_theta(Ys.T @ y0, dt)  # θ̂̇ = −Γ⁻¹ YᵀM̂⁻¹ w
-            self._excite.add(Ys, dt)
+            self.excite(q_d, dq_d, ddq_d, dt)
         self._t_prev = state.t
         e, de = q - q_d, dq - dq_d
         a_q = ddq_d - self._Kp * e - self._Kd * de

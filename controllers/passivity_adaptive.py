@@ -9,6 +9,7 @@ import numpy as np
 from controllers.adaptive import AdaptationParams, AdaptiveBase
 from controllers.base import Reference, State, Truth, register
 from controllers.passivity import PassivityBase, PassivityGains
+from controllers.pd import joint_reference
 
 __all__ = ["PassivityAdaptive", "PassivityAdaptiveParams"]
 
@@ -54,9 +55,8 @@ class PassivityAdaptive(PassivityBase, AdaptiveBase):
         dt = state.t - self._t_prev
         self._t_prev = state.t
         if dt > 0.0:
-            Ys = Y[:, self._idx]
-            self._step_theta(Ys.T @ r, dt)
-            self._excite.add(Ys, dt)
+            self._step_theta(Y[:, self._idx].T @ r, dt)
+            self.excite(*joint_reference(self, ref), dt)
         return Y @ self.theta_hat + self.model.armature * a - self._K * r
 
     def lyapunov(self, state: State, ref: Reference, truth: Truth) -> tuple[float, float]:

@@ -89,7 +89,9 @@ class RobustID(Controller):
 
     V = xᵀPx, AᵀP + PA = −Q (Q = I). If ‖η‖ ≤ ρ: V̇ = −xᵀQx + 2wᵀ(δa + η) ≤ −xᵀQx for
     ε = 0 and ≤ −xᵀQx + ρε/2 for ε > 0 (the reported bound), so x ends inside the ball of
-    radius sqrt(λmax(P)/λmin(P)) · sqrt(ρε/(2λmin(Q))) (``ultimate_bound_radius``).
+    radius sqrt(λmax(P)/λmin(P)) · sqrt(ρε/(2λmin(Q))) (``ultimate_bound_radius``), V below
+    ``ultimate_bound_level``. Sampled at period T, a layer thinner than ``chatter_epsilon(T)``
+    chatters like ε = 0.
 
     Monitor: ``lyapunov`` computes the true η with the true M and h and reports ``eta_norm``,
     ``rho`` and ``assumption_ok`` (1 while ‖η‖ ≤ ρ); measurement noise and the held torque
@@ -128,6 +130,17 @@ class RobustID(Controller):
         self._tau = np.zeros(self.nv)
         self._sig = {"eta_norm": math.nan, "rho": math.nan, "assumption_ok": math.nan}
         self._sig.update(w_norm=math.nan, delta_a_norm=math.nan)
+
+    def chatter_epsilon(self, T: float) -> float:
+        """The thinnest layer a control period T resolves: ρ λmax(B_eᵀPB_e) T / 2.
+
+        Inside the layer δa = −(ρ/ε)w, and one held period moves w by about
+        −T(ρ/ε)B_eᵀPB_e w; for ε below this value that step overshoots by more than w itself
+        and the torque chatters at the layer's edge as with ε = 0 (ρ: the constant or γ3-part).
+        """
+        p = self.params
+        rho = p.rho if p.rho_form == "constant" else p.gamma3 / (1.0 - p.alpha)
+        return rho * float(np.linalg.eigvalsh(self._P[self.nv :, self.nv :])[-1]) * T / 2.0
 
     def rho_of(self, x_norm: float) -> float:
         p = self.params

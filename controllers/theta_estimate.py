@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -90,10 +91,47 @@ class PseudoInertiaMetric:
         T[:, 4:] = I[:, [0, 0, 1, 0, 1, 2], [0, 1, 1, 2, 2, 2]]
         return T
 
+    def consistent(self, T: np.ndarray, floor: float) -> bool:
+        """Whether every row has J_ℓ − floor·𝟙 ≻ 0, by a Cholesky factorization.
+
+        Plain floats (it runs every control step; for a few bodies this is several times
+        cheaper than an eigenvalue call), and Cholesky rather than leading minors: it stays
+        reliable when J has eigenvalues near the floor, which the projection leaves behind.
+        """
+        il, il2 = 1.0 / self.length, 1.0 / self.length**2
+        for m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz in T.tolist():
+            half = 0.5 * (ixx + iyy + izz)
+            J = (
+                ((half - ixx) * il2 - floor, -ixy * il2, -ixz * il2, hx * il),
+                (-ixy * il2, (half - iyy) * il2 - floor, -iyz * il2, hy * il),
+                (-ixz * il2, -iyz * il2, (half - izz) * il2 - floor, hz * il),
+                (hx * il, hy * il, hz * il, m - floor),
+            )
+            L = [[0.0] * 4 for _ in range(4)]
+            for i in range(4):
+                Li = L[i]
+                d = J[i][i] - sum(x * x for x in Li[:i])
+                if not d > 0.0:
+                    return False
+                Li[i] = math.sqrt(d)
+                for j in range(i + 1, 4):
+                    Lj = L[j]
+                    Lj[i] = (
+                        J[j][i] - sum(a * b for a, b in zip(Lj[:i], Li[:i], strict=True))
+                    ) / Li[i]
+        return True
+
     def project(self, T: np.ndarray, floor: float) -> tuple[np.ndarray, bool]:
-        """Nearest rows (in W) with J_ℓ ⪰ floor·𝟙: eigenvalues clipped; (rows, changed)."""
+        """Nearest rows (in W) with J_ℓ ⪰ floor·𝟙 when some J_ℓ dips below floor/2.
+
+        The eigenvalues below the floor are raised to it; the half-floor trigger keeps a
+        body that was just projected (eigenvalues at the floor, up to round-off) from being
+        projected again every step. Returns (rows, changed).
+        """
+        if self.consistent(T, 0.5 * floor):
+            return T, False
         lam, U = np.linalg.eigh(self.to_J(T))
-        low = lam[:, 0] < floor
+        low = lam[:, 0] < 0.5 * floor
         if not low.any():
             return T, False
         out = T.copy()

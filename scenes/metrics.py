@@ -11,6 +11,16 @@ m for Cartesian ones; ``error_units`` says which).
 - ``steady_state_error``  mean e_i over the last 10 % of the run, per joint (or axis)
 - ``vdot_violation_fraction``  share of samples where the numerical V̇ exceeds the bound
 - ``saturated_fraction``  share of samples where the limits changed the commanded torque
+
+From the signals of the robust and adaptive laws (5–9), when the controller reports them:
+
+- ``assumption_violated_fraction``  share of samples where the law's assumption failed
+  (signal ``assumption_ok`` = 0: ‖η‖ > ρ, ‖θ0 − θ‖ > ρ, or wrong parameters not adapted)
+- ``eta_over_rho_max``  max over samples of ‖η‖/ρ (law 5; > 1 where the bound failed)
+- ``theta_error_initial``, ``theta_error_final``  ‖θ̂ − θ‖ (signal ``theta_err_norm``)
+- ``theta_error_identifiable_final``  the same on the directions the arm can identify
+- ``payload_mass_error_final``  |m̂ − m| of the payload (signals ``payload_mass_hat``,
+  ``payload_mass``)
 """
 
 from __future__ import annotations
@@ -81,4 +91,30 @@ def compute_metrics(trace: Trace, scenario: Scenario) -> dict[str, Any]:
     )
     for k, v in trace.signals.items():
         out[f"final_{k}"] = _f(v[-1])
+    out.update(_assumption_metrics(trace.signals))
+    return out
+
+
+def _assumption_metrics(sig: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The keys of the robust/adaptive laws' monitors (only those whose signals exist)."""
+    out: dict[str, Any] = {}
+    ok = sig.get("assumption_ok")
+    if ok is not None:
+        known = ok[np.isfinite(ok)]
+        out["assumption_violated_fraction"] = _f(np.mean(known == 0.0)) if known.size else None
+    if "eta_norm" in sig and "rho" in sig:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = sig["eta_norm"] / sig["rho"]
+        ratio = ratio[np.isfinite(ratio)]
+        out["eta_over_rho_max"] = _f(ratio.max()) if ratio.size else None
+    err = sig.get("theta_err_norm")
+    if err is not None:
+        out["theta_error_initial"] = _f(err[0])
+        out["theta_error_final"] = _f(err[-1])
+    if "theta_err_identifiable" in sig:
+        out["theta_error_identifiable_final"] = _f(sig["theta_err_identifiable"][-1])
+    if "payload_mass_hat" in sig and "payload_mass" in sig:
+        out["payload_mass_error_final"] = _f(
+            abs(sig["payload_mass_hat"][-1] - sig["payload_mass"][-1])
+        )
     return out
