@@ -116,6 +116,9 @@ class _Scene:
     def configure(self, m: mujoco.MjModel, env: Environment) -> None:
         """Write the (resolved) environment into run-time fields of the compiled model."""
 
+    def detach(self, m: mujoco.MjModel) -> None:
+        """Take the environment out of a (copied) model: the robot alone, for its port."""
+
     def sensor(self, m: mujoco.MjModel, ee_frame: str) -> Sensor:
         raise NotImplementedError
 
@@ -155,6 +158,10 @@ class SpringEnvironment(_Scene):
         m.tendon_stiffness[t] = env.stiffness
         m.tendon_damping[t] = env.damping
         m.tendon_lengthspring[t] = (env.position, env.position)
+
+    def detach(self, m: mujoco.MjModel) -> None:
+        t = _id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
+        m.tendon_stiffness[t] = m.tendon_damping[t] = 0.0
 
     def sensor(self, m: mujoco.MjModel, ee_frame: str) -> Sensor:
         t = _id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
@@ -254,6 +261,9 @@ class Wall(_Scene):
         for g in (_id(m, mujoco.mjtObj.mjOBJ_GEOM, "wall"), ball):
             m.geom_solimp[g] = (self.impedance, self.impedance, 0.001, 0.5, 2.0)
             m.geom_solref[g] = (-env.stiffness * scale, -env.damping * scale)
+
+    def detach(self, m: mujoco.MjModel) -> None:
+        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
     def sensor(self, m: mujoco.MjModel, ee_frame: str) -> Sensor:
         wall = _id(m, mujoco.mjtObj.mjOBJ_GEOM, "wall")
