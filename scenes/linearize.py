@@ -20,7 +20,7 @@ plant are one model.
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import mujoco
 import numpy as np
@@ -38,7 +38,7 @@ def _forward(m: mujoco.MjModel, d: mujoco.MjData, q: np.ndarray, dq: np.ndarray)
     mujoco.mj_forward(m, d)
 
 
-def _jac(fn, x: np.ndarray, eps: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _jac(fn: Callable[[np.ndarray], np.ndarray], x: np.ndarray, eps: float) -> np.ndarray:
     """Central-difference Jacobian of fn at x.  # (len(fn(x)), len(x))"""
     cols = []
     for i in range(x.size):
@@ -48,7 +48,9 @@ def _jac(fn, x: np.ndarray, eps: float) -> np.ndarray:  # type: ignore[no-untype
     return np.column_stack(cols)
 
 
-def _torque(ctrl: Controller, q: np.ndarray, dq: np.ndarray, W: np.ndarray, ref: Reference):  # type: ignore[no-untyped-def]
+def _torque(
+    ctrl: Controller, q: np.ndarray, dq: np.ndarray, W: np.ndarray, ref: Reference
+) -> np.ndarray:
     return ctrl.torque(State(0.0, q, dq, np.zeros_like(q), W), ref)
 
 
