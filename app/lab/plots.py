@@ -3,7 +3,8 @@
 Each plot shows the last ``window`` seconds of the trace, thinned to at most ``max_points`` per
 series. The V(t) plot marks the samples where V rose faster than the theorem's bound on V̇
 allows (``Trace.violations``) as large vermillion points; a law without a certificate shows no
-V. With compare mode on, the second controller's curves (orange) lie over the first (blue).
+V. With compare mode on, the second controller's curves (reddish purple) lie over the first
+(blue).
 Colours: the Okabe–Ito palette, safe for the common colour-vision deficiencies.
 """
 
@@ -28,8 +29,8 @@ OKABE_ITO = {
     "purple": "#CC79A7",
     "black": "#000000",
 }
-SLOT_COLOR = {"a": OKABE_ITO["blue"], "b": OKABE_ITO["orange"]}
-JOINT_COLORS = [OKABE_ITO[k] for k in ("sky", "green", "purple", "vermillion", "yellow", "black")]
+SLOT_COLOR = {"a": OKABE_ITO["blue"], "b": OKABE_ITO["purple"]}  # the compared law: purple
+JOINT_COLORS = [OKABE_ITO[k] for k in ("sky", "green", "vermillion", "black", "orange", "yellow")]
 FONT = "16px sans-serif"
 LABEL_FONT = "bold 16px sans-serif"
 

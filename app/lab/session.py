@@ -74,7 +74,7 @@ def default_scenario_dict(robot: str) -> dict[str, Any]:
             "title": f"{spec.title}: blank experiment",
             "group": "Blank",
             "robot": robot,
-            "duration": 10.0,
+            "duration": 20.0,
             "trajectory": {"type": "quintic", "target": target, "duration": 2.0},
             "controller": {"name": "pd_gravity", "params": {}},
         }
@@ -152,6 +152,7 @@ class LabSession:
         self.frames = 0
         self.steps = 0
         self._shown_status = ""
+        self._received_wall = 0.0
         self.state = self._validated(state or {"scenario": default_scenario_dict("planar2")})
         self.sim: Simulation
         self.sim_b: Simulation | None = None
@@ -239,6 +240,7 @@ class LabSession:
     # ------------------------------------------------------------------ edits
     def _enqueue(self, label: str, fn: Callable[[], None]) -> None:
         self._edits.append((time.perf_counter(), label, fn))
+        self._received_wall = time.time()
         self._wake.set()
 
     def _apply_edits(self) -> bool:
@@ -251,7 +253,12 @@ class LabSession:
                 self.notice = f"could not apply {label}: {ex}"
             latency = time.perf_counter() - t_event
             self.edit_latencies.append(latency)
-            self.last_edit = {"label": label, "latency": latency, "applied_wall": time.time()}
+            self.last_edit = {
+                "label": label,
+                "latency": latency,  # s, queued → applied before a control step
+                "received_wall": self._received_wall,  # time.time() when the edit arrived
+                "applied_wall": time.time(),
+            }
             changed = True
         return changed
 

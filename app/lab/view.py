@@ -33,8 +33,10 @@ _PNG_LOCK = threading.Lock()  # matplotlib's pyplot is not thread-safe
 CSS = """<style>
 /* readable at a projector's distance */
 .mantine-Text-root, .mantine-InputWrapper-label, .mantine-Input-input, .mantine-Button-label,
-.mantine-Slider-markLabel, .mantine-Tabs-tabLabel, .mantine-Accordion-label, p, li, label {
-  font-size: 1.02rem !important; }
+.mantine-Tabs-tabLabel, .mantine-Accordion-label, .mantine-Select-option, p, li, label {
+  font-size: 1.12rem !important; letter-spacing: 0 !important; line-height: 1.35 !important; }
+.mantine-Slider-markLabel { font-size: 0.85rem !important; }
+h3 { font-size: 1.5rem !important; }
 </style>"""
 
 
@@ -159,7 +161,7 @@ class LabView:
             self.cmp_box = gui.add_checkbox(
                 "Compare with a second controller",
                 False,
-                hint="the same scenario, run side by side (orange)",
+                hint="the same scenario, run at the same time (purple arm and curves)",
             )
             self.cmp_box.on_update(self._guard(self._on_compare))
             self.cmp_dd = gui.add_dropdown("Second controller", tuple(self.menu))
@@ -349,7 +351,19 @@ class LabView:
         self.session.set_rate(None if v == RATES[0] else float(v.split()[0]))
 
     def _on_compare(self, e: Any) -> None:
-        self.session.set_compare(self.menu[self.cmp_dd.value] if e.target.value else None)
+        if not e.target.value:
+            self.session.set_compare(None)
+            return
+        name = self.menu[self.cmp_dd.value]
+        a = self.session.scenario["controller"]["name"]
+        if name == a:  # by default, compare with a textbook law of the same reference space
+            ref = get_controller_class(a).reference
+            liked = ("computed_torque", "pd_gravity", "task_space_id", "pd")
+            others = [n for n in liked if n in self.menu.values()]
+            others += [n for n in self.menu.values() if n not in liked]
+            same = [n for n in others if n != a and get_controller_class(n).reference == ref]
+            name = (same or [a])[0]
+        self.session.set_compare(name)
 
     def _on_traj_apply(self, e: Any) -> None:
         kind = self.traj_dd.value
@@ -434,12 +448,12 @@ class LabView:
         self.ghost = ArmView(
             self.scene, geom, "/ghost", color=(110, 110, 110), opacity=0.28, collision=True
         )
-        self.arm_b = ArmView(
-            self.scene, geom, "/arm_b", color=(230, 159, 0), opacity=0.75, collision=True
+        self.arm_b = ArmView(  # the compared controller's arm: reddish purple (Okabe-Ito)
+            self.scene, geom, "/arm_b", color=(204, 121, 167), opacity=0.8, collision=True
         )
         self.trail_a = Trail(self.scene, "/trails/a", (0, 114, 178))
         self.trail_d = Trail(self.scene, "/trails/desired", (40, 40, 40), width=0.005)
-        self.trail_b = Trail(self.scene, "/trails/b", (230, 159, 0))
+        self.trail_b = Trail(self.scene, "/trails/b", (204, 121, 167))
         self.target = self.scene.add_icosphere(
             "/target", radius=0.025, color=(213, 94, 0), opacity=0.8
         )

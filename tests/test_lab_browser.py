@@ -1,0 +1,195 @@
+"""The lab in a real browser: Playwright driving Debian's headless Chromium.
+
+The page loads (from this machine only), the arm renders, choosing a controller changes the gain
+panel, moving a slider changes the running controller's parameter (and how long that takes),
+the V(t) plot updates, compare mode draws a second arm. Screenshots of the main states go to
+``tests/artifacts/`` (git-ignored).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.lab.server import LabServer
+from app.lab.wsclient import wait_until
+
+CHROMIUM = os.environ.get("MOTIONLAB_CHROMIUM", "/usr/bin/chromium")
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+ARTIFACTS = Path(__file__).parent / "artifacts"
+pytestmark = pytest.mark.browser
+
+if not Path(CHROMIUM).exists():
+    msg = f"*** BROWSER TESTS SKIPPED: no Chromium at {CHROMIUM} (apt-get install chromium) ***"
+    print(f"\n{msg}\n", file=sys.stderr)
+    pytest.skip(msg, allow_module_level=True)
+
+
+@pytest.fixture(scope="module")
+def lab():
+    server = LabServer("127.0.0.1", 0)
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture()
+def page(lab, browser):
+    ARTIFACTS.mkdir(exist_ok=True)
+    ctx = browser.new_context(viewport={"width": 1600, "height": 1000})
+    pg = ctx.new_page()
+    pg.requests = []  # type: ignore[attr-defined]
+    pg.on("request", lambda r: pg.requests.append(r.url))  # type: ignore[attr-defined]
+    n = lab.opened
+    pg.goto(lab.url + "/")
+    pg.wait_for_selector("canvas", timeout=30_000)
+    pg.get_by_text("real-time factor").first.wait_for(timeout=30_000)
+    wait_until(lambda: lab.opened > n, 10, "the session")
+    pg.session = max(lab.views.items())[1].session  # type: ignore[attr-defined]
+    yield pg
+    ctx.close()
+
+
+def shot(pg, name: str) -> Path:
+    path = ARTIFACTS / f"lab_{name}.png"
+    pg.screenshot(path=str(path))
+    return path
+
+
+def scene_pixels(pg) -> np.ndarray:
+    """RGB pixels of the 3-D viewport (the largest canvas)."""
+    from PIL import Image
+
+    box = pg.evaluate(
+        """() => { const cs = Array.from(document.querySelectorAll('canvas'));
+        const c = cs.reduce((a, b) => (a.width * a.height >= b.width * b.height ? a : b));
+        const r = c.getBoundingClientRect(); return [r.x, r.y, r.width, r.height]; }"""
+    )
+    png = pg.screenshot(clip={"x": box[0], "y": box[1], "width": box[2], "height": box[3]})
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+
+
+def slider_thumb(pg, label: str):
+    """The draggable thumb of the slider with this label (Mantine: role=slider)."""
+    for_id = pg.locator("label", has_text=label).first.get_attribute("for")
+    thumb = pg.locator(f"[id='{for_id}'] [role=slider]")
+    thumb.focus()
+    return thumb
+
+
+def test_page_loads_from_this_machine_and_the_arm_renders(page):
+    time.sleep(1.5)
+    shot(page, "main")
+    px = scene_pixels(page)
+    # the planar arm's links: blue (0.20, 0.45, 0.80) and orange (0.90, 0.55, 0.15) in the URDF
+    blue = (px[..., 2] > px[..., 0] + 60) & (px[..., 2] > 110)
+    orange = (px[..., 0] > px[..., 2] + 80) & (px[..., 0] > 150) & (px[..., 1] > 70)
+    assert blue.sum() > 200 and orange.sum() > 200, (blue.sum(), orange.sum())
+    hosts = {u.split("/")[2] for u in page.requests if u.startswith("http")}
+    assert hosts <= {page.url.split("/")[2]}, f"the page loaded from elsewhere: {hosts}"
+    assert page.session.sim.status == "ok"
+
+
+def test_choosing_a_controller_changes_the_gain_panel(page):
+    page.get_by_role("tab", name="Gains").click(force=True)
+    page.get_by_text("K_P [N·m/rad]").first.wait_for(timeout=10_000)
+    page.get_by_role("tab", name="Experiment").click(force=True)
+    page.get_by_label("Controller").first.click(force=True)
+    page.get_by_role(
+        "option", name="Inverse dynamics · Computed torque (joint-space inverse dynamics)"
+    ).click(force=True)
+    wait_until(lambda: page.session.sim.controller.name == "computed_torque", 10, "the switch")
+    page.get_by_role("tab", name="Gains").click(force=True)
+    page.get_by_text("ω [rad/s]").first.wait_for(timeout=10_000)
+    assert page.get_by_text("drop_coriolis").count() >= 1
+    assert page.get_by_text("K_P [N·m/rad]").count() == 0
+    shot(page, "gains_computed_torque")
+
+
+def test_moving_a_slider_changes_the_running_controller(page):
+    page.get_by_role("tab", name="Gains").click(force=True)
+    thumb = slider_thumb(page, "K_P [N·m/rad]")
+    s = page.session
+    assert s.sim.controller.params.K_P == 100.0
+    # the browser's own clock at the key event (same machine as the server: same wall clock)
+    page.evaluate(
+        "document.addEventListener('keydown', () => { window.__tKey = Date.now(); }, true)"
+    )
+    latencies, to_server = [], []
+    for k in range(5):
+        thumb.press("ArrowRight")  # one slider step (10 N·m/rad)
+        target = 100.0 + 10.0 * (k + 1)
+        wait_until(lambda target=target: s.sim.controller.params.K_P == target, 5, "the gain")
+        t_key = page.evaluate("window.__tKey") / 1000.0
+        latencies.append(s.last_edit["applied_wall"] - t_key)
+        to_server.append(s.last_edit["received_wall"] - t_key)
+    print(
+        f"\nbrowser key event → controller using the gain: median "
+        f"{1e3 * float(np.median(latencies)):.1f} ms, max {1e3 * max(latencies):.1f} ms "
+        f"(of which browser → server callback: median {1e3 * float(np.median(to_server)):.1f} ms)"
+    )
+    assert max(latencies) < 0.1, (latencies, to_server)
+    assert s.snapshot()["scenario"]["controller"]["params"]["K_P"] == 150.0
+    shot(page, "gains_slider_moved")
+
+
+def test_the_v_plot_updates(page):
+    from PIL import Image
+
+    def v_plot() -> np.ndarray:
+        c = page.locator(".uplot").first
+        return np.asarray(Image.open(io.BytesIO(c.screenshot())).convert("L")).astype(int)
+
+    page.get_by_text("Lyapunov function V(t)").first.wait_for(timeout=10_000)
+    a = v_plot()
+    time.sleep(1.0)
+    b = v_plot()
+    assert a.shape == b.shape and np.abs(a - b).sum() > 1000  # the curve and the axis moved
+    # a push raises V: the plot shows it
+    page.get_by_role("button", name="Push the arm").click(force=True)
+    time.sleep(1.0)
+    shot(page, "after_push")
+
+
+def test_compare_mode_draws_a_second_arm(page):
+    page.get_by_role("tab", name="Compare").click(force=True)
+    page.get_by_label("Compare with a second controller").first.check(force=True)
+    s = page.session
+    wait_until(lambda: s.sim_b is not None, 10, "compare mode")
+    assert s.sim_b.controller.name != s.sim.controller.name  # another law by default
+    page.get_by_text("‖e‖ B").first.wait_for(timeout=10_000)  # its curves are on the plots
+    # an unknown payload of 5 kg: the two laws now hold the arm in different poses
+    page.get_by_role("tab", name="Plant").click(force=True)
+    slider_thumb(page, "m true [kg]").press("End")
+    wait_until(lambda: s.sim.robot.truth.payload.mass == 5.0, 10, "the payload")
+    time.sleep(2.5)
+    px = scene_pixels(page)
+    # the second arm is reddish purple (204, 121, 167); nothing else in the scene is
+    purple = (px[..., 0] > 150) & (px[..., 2] > 110) & (px[..., 0] - px[..., 1] > 45)
+    purple &= px[..., 2] - px[..., 1] > 15
+    assert purple.sum() > 100, purple.sum()
+    shot(page, "compare")
