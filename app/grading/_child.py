@@ -64,13 +64,17 @@ def _student_tb(ex: BaseException, filename: str) -> tuple[str, str]:
     return where, tb[-4000:]
 
 
+MEMORY_MB = 0  # set from the init message, for the memory error's text
+
+
 def _fail(ex: BaseException, filename: str, during: str) -> None:
     where, tb = _student_tb(ex, filename)
     if isinstance(ex, MemoryError):
-        _send_error("memory", f"ran out of memory {during}{where}", tb)
+        limit = f" (the sandbox allows {MEMORY_MB} MiB beyond the libraries)" if MEMORY_MB else ""
+        _send_error("memory", f"ran out of memory{where} while {during}{limit}", tb)
         return
     msg = f"{type(ex).__name__}: {ex}"[:2000]
-    _send_error("exception", f"{during} raised {msg}{where}", tb)
+    _send_error("exception", f"{msg}{where}, while {during}", tb)
 
 
 def _load(init: dict[str, Any]) -> type:
@@ -236,7 +240,8 @@ def main() -> int:
     # A private folder that holds what the child needs (its own folder, the code) cannot be
     # hidden; the files in it that are private still are.
     private = [p for p in init["private"] if not any(k == p or k.startswith(p + "/") for k in keep)]
-    layers = _guard.isolate(private, init.get("uid"))
+    needed = {*keep, *(p for p in sys.path if p and os.path.isdir(p))}
+    layers = _guard.isolate(private, init.get("uid"), needed)
     layers.update(
         _guard.set_limits(init["memory_mb"], init["cpu_total"], init.get("uid") is not None)
     )
@@ -252,6 +257,8 @@ def main() -> int:
             report=report,
         )
         layers["audit_hook"] = True
+    global MEMORY_MB
+    MEMORY_MB = int(init["memory_mb"])
     filename = init["filename"]
     _guard.set_cpu_budget(float(init["cpu_seconds"]))
     try:
@@ -283,8 +290,8 @@ def main() -> int:
                 _flush()
                 wire.send_floats(FD_OUT, wire.STEP, out)
         except BaseException as ex:  # noqa: BLE001  (report every failure of the student's code)
-            where = {wire.JSON: "setting up the controller", wire.STEP: "torque/lyapunov/signals"}
-            _fail(ex, filename, where.get(kind, "the controller"))
+            where = {wire.JSON: "setting up the controller", wire.LYAP: "evaluating lyapunov()"}
+            _fail(ex, filename, where.get(kind, "computing the torque"))
             if isinstance(ex, MemoryError):
                 return 0
 

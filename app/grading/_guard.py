@@ -7,7 +7,9 @@ Operating-system layers (the real boundary, where the OS allows them):
   every private path (the assignment file, hidden scenario files, the folder of the
   submission, anything the caller adds) is covered by an empty read-only tmpfs (a folder) or
   by /dev/null (a file);
-* **an unprivileged uid** of its own (as root): the student's process cannot undo the mounts,
+* **an unprivileged uid** of its own (as root; folders on the way to the Python installation
+  that only root may enter are replaced, in the child's view, by a tmpfs holding just the way
+  through): the student's process cannot undo the mounts,
   cannot read files that are not world-readable, cannot signal or trace other sandboxes
   (``PR_SET_DUMPABLE`` 0), and gets ``PR_SET_NO_NEW_PRIVS``;
 * **resource limits**: RLIMIT_CPU, RLIMIT_AS, RLIMIT_FSIZE, RLIMIT_NOFILE, RLIMIT_CORE = 0
@@ -32,6 +34,7 @@ import os
 import resource
 import sys
 import sysconfig
+import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -39,6 +42,7 @@ from typing import Any
 CLONE_NEWNS, CLONE_NEWNET = 0x00020000, 0x40000000
 MS_RDONLY, MS_NOSUID, MS_NODEV, MS_NOEXEC = 1, 2, 4, 8
 MS_BIND, MS_REC, MS_PRIVATE = 4096, 16384, 1 << 18
+MNT_DETACH = 2
 PR_SET_DUMPABLE, PR_SET_NO_NEW_PRIVS = 4, 38
 
 
@@ -51,10 +55,48 @@ def _err(what: str) -> str:
     return f"{what}: {os.strerror(e)}"
 
 
-def isolate(private: Iterable[str], uid: int | None) -> dict[str, Any]:
+def _expose(libc: Any, needed: Iterable[str]) -> list[str]:
+    """Make ``needed`` folders reachable for another uid, inside this mount namespace only.
+
+    A folder on the way that others may not traverse (``/root`` is 0700 when Python lives in
+    ``/root/.pyenv``) is covered by a tmpfs of mode 0711 holding only the entries that lead
+    to a needed folder, each bound back from the original. Everything else in it disappears
+    from the child's view (``/root/.ssh`` ...). Returns the folders covered so."""
+    paths = sorted({os.path.realpath(n) for n in needed})
+    closed: list[str] = []
+    for n in paths:
+        parts = n.strip("/").split("/")
+        for i in range(1, len(parts) + 1):
+            d = "/" + "/".join(parts[:i])
+            if d not in closed and not os.stat(d).st_mode & 0o001 and d != n:
+                closed.append(d)
+    covered = []
+    for d in sorted(closed, key=len):
+        children = sorted({p[len(d) + 1 :].split("/")[0] for p in paths if p.startswith(d + "/")})
+        stage = tempfile.mkdtemp(prefix="motionlab-stage-")
+        if libc.mount(d.encode(), stage.encode(), None, MS_BIND | MS_REC, None) != 0:
+            raise OSError(_err(f"bind {d}"))
+        if libc.mount(b"tmpfs", d.encode(), b"tmpfs", MS_NOSUID | MS_NODEV, b"mode=0711,size=64k"):
+            raise OSError(_err(f"cover {d}"))
+        for c in children:
+            src, dst = os.path.join(stage, c), os.path.join(d, c)
+            if os.path.isdir(src):
+                os.mkdir(dst)
+            else:
+                open(dst, "w").close()
+            if libc.mount(src.encode(), dst.encode(), None, MS_BIND | MS_REC, None) != 0:
+                raise OSError(_err(f"bind back {dst}"))
+        libc.umount2(stage.encode(), MNT_DETACH)
+        os.rmdir(stage)
+        covered.append(d)
+    return covered
+
+
+def isolate(private: Iterable[str], uid: int | None, needed: Iterable[str] = ()) -> dict[str, Any]:
     """Namespaces, masks and the uid drop; returns what could be applied (never raises).
 
-    ``private`` must not hold a folder the child needs (the caller filters those out)."""
+    ``private`` must not hold a folder the child needs (the caller filters those out);
+    ``needed`` are the folders the child must still reach under its own uid."""
     layers: dict[str, Any] = {"network": "open", "masked": [], "uid": os.getuid()}
     if os.getuid() != 0 or not sys.platform.startswith("linux"):
         layers["note"] = "not root: no namespaces, no uid drop (audit hook and limits only)"
@@ -65,6 +107,12 @@ def isolate(private: Iterable[str], uid: int | None) -> dict[str, Any]:
     else:
         layers["network"] = "none (own network namespace)"
         libc.mount(b"none", b"/", None, MS_REC | MS_PRIVATE, None)
+        if uid is not None:
+            try:
+                layers["covered"] = _expose(libc, needed)
+            except OSError as ex:
+                layers.setdefault("errors", []).append(str(ex))
+                uid = None  # the child could not import its libraries as another uid
         for p in private:
             rp = os.path.realpath(p)
             if not os.path.exists(rp):

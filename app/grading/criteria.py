@@ -32,6 +32,13 @@ METRICS: dict[str, str] = {
     "V_final": "",
     "vdot_violation_fraction": "",
     "saturated_fraction": "",
+    # only when the controller reports the signals behind them (robust and adaptive laws):
+    "assumption_violated_fraction": "",
+    "eta_over_rho_max": "",
+    "theta_error_initial": "",
+    "theta_error_final": "",
+    "theta_error_identifiable_final": "",
+    "payload_mass_error_final": "kg",
 }
 SIGNAL_METRIC = re.compile(r"^final_[A-Za-z0-9_]+$")  # final value of a controller signal
 
