@@ -148,7 +148,8 @@ def test_qp_fits_the_control_period() -> None:
 # --------------------------------------------------------------------------- helpers
 
 
-OURS = ("sliding_mode",)
+OURS = ("sliding_mode", "inverse_jacobian", "transpose_jacobian")
+NO_CERTIFICATE = ("inverse_jacobian",)
 
 
 def planar2(payload: float = 0.0) -> RobotModel:
@@ -165,7 +166,9 @@ def state_ref(n: int, seed: int) -> tuple[State, Reference]:
 @pytest.mark.parametrize("name", OURS)
 def test_registered_with_schema_law_and_guarantee(name: str) -> None:
     d = get_controller_class(name).describe()
-    assert d["summary"] and d["law"] and d["params"] and d["guarantee"]
+    assert d["summary"] and d["law"] and d["params"]
+    # a certificate is stated, or its absence is (and then V is never reported)
+    assert d["guarantee"] or name in NO_CERTIFICATE
     for spec in d["params"].values():
         assert spec["unit"] is not None and spec["help"]
 
@@ -217,3 +220,173 @@ def test_sliding_mode_rejects_bad_gains() -> None:
         make_controller("sliding_mode", planar2(), {"Phi": -0.1})
     with pytest.raises(ParamError, match="expected 1 or 2 numbers"):
         make_controller("sliding_mode", planar2(), {"K": [1.0, 2.0, 3.0]})
+
+
+# --------------------------------------------------------------------------- law 10
+
+
+def ur5() -> RobotModel:
+    return build_robot("ur5").truth
+
+
+def test_task_rows_of_planar_and_spatial_arms() -> None:
+    from controllers.cartesian import task_rows
+
+    assert task_rows(planar2(), "position").tolist() == [0, 2]
+    assert task_rows(planar2(), "pose").tolist() == [0, 2, 4]  # x, z and the turn about y
+    assert task_rows(ur5(), "pose").tolist() == [0, 1, 2, 3, 4, 5]
+    with pytest.raises(ValueError, match="task: expected one of position, pose"):
+        task_rows(ur5(), "orientation")
+
+
+def test_pose_error_is_the_rotation_vector_to_the_target() -> None:
+    import pinocchio as pin
+
+    from controllers.cartesian import pose_error
+
+    rng = np.random.default_rng(0)
+    R = pin.exp3(rng.normal(size=3))
+    phi = np.array([0.3, -0.2, 0.5])
+    R_d = pin.exp3(phi) @ R  # R_d = exp([φ]) R: φ in the world frame
+    dX = pose_error(np.ones(3), R_d, np.zeros(3), R)
+    assert np.allclose(dX, [1, 1, 1, *phi], atol=1e-12)
+
+
+def test_dls_pinv_is_the_pseudo_inverse_without_damping() -> None:
+    from controllers.cartesian import dls_pinv
+
+    J = np.random.default_rng(1).normal(size=(3, 6))
+    assert np.allclose(dls_pinv(J, 0.0)[0], np.linalg.pinv(J), atol=1e-12)
+    lam = 0.1
+    assert np.allclose(dls_pinv(J, lam)[0], J.T @ np.linalg.inv(J @ J.T + lam**2 * np.eye(3)))
+
+
+def _vdot_along_the_plant(c, true: RobotModel, q, dq, ref) -> float:
+    """dV/dt of the controller's V along M q̈ + h = τ (B = 0), by central differences."""
+    import pinocchio as pin
+
+    h = 1e-6
+    tau = c.torque(State(0.0, q, dq, np.zeros_like(q)), ref)
+    ddq = pin.aba(true.model, true.data, q, dq, tau)
+
+    def V(s: float) -> float:
+        qs, dqs = q + s * dq + 0.5 * s * s * ddq, dq + s * ddq
+        a, b, c_ = ref.q_d, ref.dq_d, ref.ddq_d  # the reference moves along too
+        rs = Reference(q_d=a + s * b + 0.5 * s * s * c_, dq_d=b + s * c_, ddq_d=c_)
+        return c.lyapunov(State(0.0, qs, dqs, ddq), rs, Truth(true, qs, dqs, np.zeros(q.size)))[0]
+
+    return (V(h) - V(-h)) / (2 * h)
+
+
+@pytest.mark.parametrize(
+    "robot,task", [("planar2", "position"), ("ur5", "position"), ("ur5", "pose")]
+)
+def test_transpose_jacobian_bound_is_the_exact_vdot(robot: str, task: str) -> None:
+    """With B = 0 the reported bound is V̇ itself (set-point and moving joint reference,
+    exact and wrong ĝ): checked against a finite difference of V along the plant."""
+    true = planar2(0.4) if robot == "planar2" else ur5().with_payload(Payload(mass=1.0))
+    n = true.nv
+    for believed in (true, true.with_payload(Payload())):
+        c = make_controller("transpose_jacobian", believed, {"task": task, "K_P_rot": 5.0})
+        for seed in range(3):
+            st_, ref = state_ref(n, seed)
+            if seed == 0:
+                ref = Reference(q_d=ref.q_d, dq_d=np.zeros(n), ddq_d=np.zeros(n))
+            c.reset()
+            c.torque(st_, ref)
+            _, bound = c.lyapunov(st_, ref, Truth(true, st_.q, st_.dq, np.zeros(n)))
+            fd = _vdot_along_the_plant(c, true, st_.q, st_.dq, ref)
+            assert bound == pytest.approx(fd, rel=1e-5, abs=1e-6)
+
+
+def test_transpose_jacobian_torque_is_jt_f_plus_g() -> None:
+    m = planar2()
+    c = make_controller("transpose_jacobian", m, {"K_P": 300.0, "K_D": 10.0})
+    st_, _ = state_ref(2, 4)
+    X_d = np.array([1.0, 0.0, 0.5])
+    tau = c.torque(st_, Reference(X_d=X_d, dX_d=np.zeros(3), ddX_d=np.zeros(3)))
+    p = m.ee_pose(st_.q)[0]
+    J = m.J(st_.q)[[0, 2]]
+    F = 300.0 * (X_d - p)[[0, 2]] - 10.0 * J @ st_.dq
+    assert np.allclose(tau, J.T @ F + m.g(st_.q), atol=1e-12)
+    assert set(c.signals()) == {"manipulability", "sigma_min", "near_singular"}
+
+
+def test_inverse_jacobian_has_no_certificate_and_says_so() -> None:
+    m = planar2()
+    c = make_controller("inverse_jacobian", m, {"damping": 0.0})
+    assert c.guarantee == "" and "no stability certificate" in c.summary
+    st_, ref = state_ref(2, 5)
+    V, bound = c.lyapunov(st_, ref, Truth(m, st_.q, st_.dq, np.zeros(2)))
+    assert np.isnan(V) and np.isnan(bound)
+    # τ = K_P J⁺(X_d − X) − K_D q̇ + ĝ for a joint reference (X_d = fk(q_d))
+    tau = c.torque(st_, ref)
+    J = m.J(st_.q)[[0, 2]]
+    dX = (m.ee_pose(ref.q_d)[0] - m.ee_pose(st_.q)[0])[[0, 2]]
+    want = 100.0 * np.linalg.solve(J, dX) - 20.0 * st_.dq + m.g(st_.q)
+    assert np.allclose(tau, want, atol=1e-9)
+
+
+def test_manipulability_signal_and_singularity_flag() -> None:
+    m = planar2()
+    c = make_controller("transpose_jacobian", m)
+    ref = Reference(X_d=np.array([1.0, 0.0, 0.0]), dX_d=np.zeros(3), ddX_d=np.zeros(3))
+    out = {}
+    for q2 in (1.6, 0.3, 0.01):
+        c.torque(State(0.0, np.array([0.2, q2]), np.zeros(2), np.zeros(2)), ref)
+        out[q2] = c.signals()
+    # planar 2R: √det(JJᵀ) = l1 l2 |sin q2|
+    for q2, sig in out.items():
+        assert sig["manipulability"] == pytest.approx(abs(np.sin(q2)), rel=1e-9)
+    assert out[1.6]["near_singular"] == 0.0 and out[0.01]["near_singular"] == 1.0
+
+
+# --------------------------------------------------------------------------- IK conversion
+
+
+@pytest.mark.parametrize(
+    "robot,traj",
+    [
+        ("planar2", {"type": "cartesian_circle", "radius": 0.2, "frequency": 0.5,
+                     "normal": [0, 1, 0], "ramp": 0.5}),
+        ("ur5", {"type": "cartesian_circle", "radius": 0.1, "frequency": 0.5, "ramp": 0.5}),
+        ("panda", {"type": "cartesian_line", "target": [0.4, 0.2, 0.4], "duration": 1.0}),
+    ],
+)  # fmt: skip
+def test_ik_reference_is_consistent(robot: str, traj: dict) -> None:
+    """fk(q_d) = X_d, and q̇_d, q̈_d are the derivatives of q_d, q̇_d (central differences,
+    calls in increasing t as in a run), square (planar2, UR5) and redundant (Panda, 7 > 6)."""
+    from scenes import trajectories
+    from scenes.ik import JointFromTask
+
+    r = build_robot(robot)
+    task = trajectories.from_dict(traj, 3, r.truth.ee_pose(r.q_home)[0])
+    ref = JointFromTask(task, r.truth, r.q_home, check_until=1.5)
+    assert ref.rows.size == (2 if robot == "planar2" else 6)
+    h = 1e-5
+    for t in np.linspace(0.05, 1.45, 8):
+        (q0, dq0, _), (q, dq, ddq), (q1, dq1, _) = ref(t - h), ref(t), ref(t + h)
+        assert np.abs(r.truth.ee_pose(q)[0] - task(t)[0]).max() < 1e-10
+        assert np.abs((q1 - q0) / (2 * h) - dq).max() < 1e-5
+        assert np.abs((dq1 - dq0) / (2 * h) - ddq).max() < 1e-5
+    R0 = r.truth.ee_pose(r.q_home)[1]
+    if robot != "planar2":  # six joints or more: the orientation is held
+        assert np.allclose(r.truth.ee_pose(ref(1.0)[0])[1], R0, atol=1e-10)
+
+
+def test_ik_refuses_an_unreachable_reference_before_the_run() -> None:
+    from scenes import trajectories
+    from scenes.ik import IKError, JointFromTask
+
+    r = build_robot("planar2")
+    line = trajectories.from_dict(
+        {"type": "cartesian_line", "target": [0.0, 0.0, 2.5], "duration": 1.0},
+        3,
+        r.truth.ee_pose(r.q_home)[0],
+    )
+    with pytest.raises(IKError, match=r"at t = 0\.\d+ s"):
+        JointFromTask(line, r.truth, r.q_home, check_until=1.0)
+    lazy = JointFromTask(line, r.truth, r.q_home)  # not checked: holds instead of raising
+    for t in np.linspace(0.0, 1.0, 11):
+        q_d, dq_d, _ = lazy(float(t))
+    assert lazy.held_since is not None and not dq_d.any()

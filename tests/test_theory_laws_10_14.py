@@ -159,3 +159,104 @@ def test_sliding_mode_with_exact_model_tracks_closely(Phi: float) -> None:
     tr = sliding_run(15.0, Phi, payload=0.0)
     assert np.nanmax(tr.signals["d_over_K"]) == 0.0
     assert np.abs(tr.e).max() < 1e-3
+
+
+# --------------------------------------------------------------------------- law 10: Cartesian
+
+
+def settle(tr: Trace, tol: float) -> float:
+    from scenes.metrics import settling_time
+
+    ts = settling_time(tr.t, tr.e_norm, tol)
+    assert ts is not None, f"never settled within {tol} (final {tr.e_norm[-1]:.3g})"
+    return ts
+
+
+@pytest.mark.parametrize(
+    "scheme,ratio",
+    [("transpose_jacobian", 1.6), ("inverse_jacobian", 1.3)],
+)
+def test_the_same_cartesian_step_settles_differently_at_two_configurations(
+    scheme: str, ratio: float
+) -> None:
+    """A 5 cm step of the hand along x (catalog 40 and 41), from the elbow at 1.6 rad and at
+    0.8 rad. Measured settling times to 1 mm: transpose 0.292 s vs 0.600 s, inverse 0.571 s vs
+    0.857 s; the manipulability at the start is 1.00 vs 0.72."""
+    bent = load_scenario("40_planar2_transpose_jacobian")
+    stretched = load_scenario("41_planar2_transpose_jacobian_stretched")
+    gains = {"transpose_jacobian": {}, "inverse_jacobian": {"K_P": 100.0, "K_D": 20.0}}[scheme]
+    ctrl = {"name": scheme, "params": gains}
+    runs = [Simulation(sc.replace(controller=ctrl)).run() for sc in (bent, stretched)]
+    ts = [settle(tr, 1e-3) for tr in runs]
+    assert ts[1] > ratio * ts[0], ts
+    w = [tr.signals["manipulability"][0] for tr in runs]
+    assert w[0] > w[1]
+
+
+def test_transpose_jacobian_set_point_certificate() -> None:
+    """Exact ĝ, set-point: V = ½q̇ᵀMq̇ + ½δXᵀK_PδX never rises (measured at most 3e-7 V(0): the hold),
+    V(t) − V(0) matches ∫ −ẊᵀK_DẊ, and the hand reaches X_d."""
+    from scipy.integrate import cumulative_trapezoid
+
+    tr = Simulation(load_scenario("40_planar2_transpose_jacobian")).run()
+    V = tr.V
+    assert np.diff(V).max() <= 1e-6 * V[0]
+    assert not tr.violations().any()
+    drift = np.abs(V - V[0] - cumulative_trapezoid(tr.Vdot_bound, tr.t, initial=0.0)).max()
+    assert drift < 0.02 * V[0], drift  # measured 1.05 % of V(0): the zero-order hold
+    assert tr.e_norm[-1] < 1e-6
+
+
+def test_transpose_jacobian_offset_with_a_wrong_payload() -> None:
+    """With a 0.5 kg payload the model ignores the hand stops where JᵀK_PδX = g − ĝ (the
+    Cartesian spring carries the unmodelled weight); the offset follows from the final q."""
+    sc = load_scenario("40_planar2_transpose_jacobian").replace(
+        payload={"true": {"mass": 0.5}, "believed": {"mass": 0.0}}, duration=4.0
+    )
+    sim = Simulation(sc)
+    tr = sim.run()
+    q = tr.q[-1]
+    truth, nominal = sim.robot.truth, sim.robot.nominal
+    J = truth.J(q)[[0, 2]]
+    dX = -tr.e[-1][[0, 2]]  # X_d − X
+    K_P = sc.controller.params["K_P"]
+    assert np.linalg.norm(dX) > 1e-2  # a real offset (m)
+    assert np.allclose(J.T @ (K_P * dX), truth.g(q) - nominal.g(q), atol=1e-6)
+
+
+@pytest.mark.parametrize("scheme", ["transpose_jacobian", "inverse_jacobian"])
+def test_pose_control_reaches_the_pose_on_ur5(scheme: str) -> None:
+    """Catalog 43: position and log-map orientation error both go to zero; only the
+    transpose scheme reports a V (non-increasing), the inverse one reports none."""
+    import pinocchio as pin
+
+    sc = load_scenario("43_ur5_transpose_jacobian_pose")
+    if scheme == "inverse_jacobian":
+        ctrl = {"name": scheme, "params": {"task": "pose", "K_P": 200.0, "K_D": 30.0}}
+        sc = sc.replace(controller=ctrl)
+    sim = Simulation(sc)
+    tr = sim.run()
+    m = sim.robot.truth
+    p, R = m.ee_pose(tr.q[-1])
+    p_d, R_d = m.ee_pose(np.asarray(sc.trajectory.target))
+    assert np.linalg.norm(p - p_d) < 1e-5 and np.linalg.norm(pin.log3(R_d @ R.T)) < 1e-5
+    if scheme == "transpose_jacobian":
+        assert np.diff(tr.V).max() <= 1e-6 * tr.V[0]
+    else:
+        assert np.isnan(tr.V).all() and np.isnan(tr.Vdot_bound).all()
+
+
+def test_a_cartesian_circle_tracked_in_joint_space_through_ik() -> None:
+    """Catalog 47: computed torque on the IK-converted circle: the tool follows the circle
+    (after the start) to 0.1 mm, with its orientation held."""
+    sc = load_scenario("47_ur5_circle_by_ik_computed_torque")
+    sim = Simulation(sc)
+    tr = sim.run()
+    assert tr.status == "ok" and tr.error_space == "joint"
+    m = sim.robot.truth
+    late = tr.t > 1.0
+    X = np.array([m.ee_pose(q)[0] for q in tr.q[late]])
+    X_d = np.array([sc.trajectory(t)[0] for t in tr.t[late]])
+    assert np.abs(X - X_d).max() < 1e-4
+    R0 = m.ee_pose(tr.q[0])[1]
+    assert np.abs(m.ee_pose(tr.q[-1])[1] - R0).max() < 1e-3
