@@ -17,6 +17,7 @@ _FAMILIES: tuple[str, ...] = (
     "passivity",
     "passivity_adaptive",
     "sliding_mode",
+    "cartesian",
     "interaction",
     "impedance",
 )
