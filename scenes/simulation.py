@@ -32,7 +32,7 @@ import numpy as np
 from controllers import saturation
 from controllers.base import Controller, Reference, State, Truth, joint_array, make_controller
 from controllers.model import Payload
-from scenes import robots
+from scenes import ik, robots, trajectories
 from scenes.scenario import Scenario
 from scenes.trace import Trace
 
@@ -78,7 +78,7 @@ class Simulation:
         self.control_dt = self.n_sub * ph.dt
         self.delay_steps = round(sc.control.delay / self.control_dt)
         self.B_damp = joint_array(ph.damping, nv, "damping")
-        self.trajectory = sc.trajectory
+        self.trajectory: trajectories.Trajectory | ik.JointFromTask = sc.trajectory
         self.max_samples = max_samples
         self.torque_mode = sc.limits.torque
         self.tau_limit = self.robot.effort_limit * sc.limits.scale
@@ -87,6 +87,12 @@ class Simulation:
         values = dict(sc.controller.params) if controller is None else {}
         values.update(params or {})
         self.controller: Controller = make_controller(name, self.robot.nominal, values)
+        if self.trajectory.space == "task" and self.controller.reference == "joint":
+            # a joint-space law on a Cartesian reference: converted by inverse kinematics
+            q_start = self.robot.q_home if sc.q0 is None else np.array(sc.q0)
+            self.trajectory = ik.JointFromTask(
+                sc.trajectory, self.robot.truth, q_start, check_until=sc.duration
+            )
         self._calls: deque[Callable[[], None]] = deque()
         self.reset()
 
