@@ -218,9 +218,15 @@ def test_task_space_trace_reports_task_error() -> None:
     assert "q_d0" in tr.columns() and "X_d0" in tr.columns()
 
 
-def test_joint_controller_with_task_reference_is_a_clear_error() -> None:
+def test_joint_controller_with_task_reference_tracks_it_through_ik() -> None:
+    """A joint-space law on a Cartesian line: the reference is converted by IK (scenes/ik.py);
+    a target out of reach is a clear error before the run starts."""
     sc = scen(trajectory={"type": "cartesian_line", "target": [1.2, 0.0, 1.2], "duration": 0.8})
     sim = Simulation(sc)
-    sim.run()
-    assert sim.status == "controller_error"
-    assert "joint-space reference" in sim.message or "task" in sim.message
+    tr = sim.run()
+    assert sim.status == "ok" and tr.error_space == "joint"
+    X = sim.robot.truth.ee_pose(tr.q[-1])[0]
+    assert np.allclose(X, [1.2, 0.0, 1.2], atol=1e-4)
+    far = scen(trajectory={"type": "cartesian_line", "target": [2.5, 0.0, 0.0], "duration": 0.8})
+    with pytest.raises(ValueError, match=r"ik: no joint configuration reaches .* at t = "):
+        Simulation(far)
