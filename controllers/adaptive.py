@@ -161,8 +161,7 @@ class AdaptiveBase(Controller):
         # the proof needs the parameters that are not adapted to be exact
         rest = err[self._rest]
         s["assumption_ok"] = 1.0 if not rest.size or np.abs(rest).max() <= 1e-9 else 0.0
-        J = self._metric.to_J(err.reshape(-1, 10)[self._bodies])
-        return float(np.sum(J * J)) / (2.0 * self.params.gamma)
+        return self._metric.norm2(err.reshape(-1, 10)[self._bodies]) / (2.0 * self.params.gamma)
 
     def signals(self) -> dict[str, float]:
         return self._sig

@@ -162,30 +162,43 @@ class PassivityRobustParams(PassivityGains):
     )
 
 
-def _P_bound(mu: float, Lambda: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """P with V = xᵀP x when M = µI: ½[Λ I]ᵀµ[Λ I] + diag(ΛK, 0).  # (2n, 2n)"""
+def _P(M: np.ndarray, Lambda: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """P(q) with V = xᵀP x: ½[Λ I]ᵀM[Λ I] + diag(ΛK, 0) for M (n, n) or a stack (N, n, n)."""
     n = Lambda.size
-    S = np.hstack((np.diag(Lambda), np.eye(n)))
-    P = 0.5 * mu * S.T @ S
-    P[:n, :n] += np.diag(Lambda * K)
+    S = np.hstack((np.diag(Lambda), np.eye(n)))  # (n, 2n)
+    P = 0.5 * np.einsum("ai,...ab,bj->...ij", S, M, S)
+    P[..., :n, :n] += np.diag(Lambda * K)
     return P
 
 
-def uub_level(M_max: float, Lambda: np.ndarray, K: np.ndarray, c: float) -> float:
-    """V* that V ends below when V̇ ≤ −xᵀQx + c, Q = diag(ΛKΛ, K), M ≤ µ2 I (law 8: c = ρε/4).
+def _as_M(M: float | np.ndarray, n: int) -> np.ndarray:
+    """A bound µ (µI) or inertia matrices (n, n) / (N, n, n), as a stack."""
+    a = np.asarray(M, dtype=float)
+    return (a * np.eye(n))[None] if a.ndim == 0 else a.reshape(-1, n, n)
 
-    V̇ < 0 wherever xᵀQx > c, so V ends below the largest V on the ellipsoid xᵀQx ≤ c:
-    V* = c · λmax(Q^(−1/2) P(µ2) Q^(−1/2)), with P(µ) ≥ P(q) for every M(q) ≤ µ I.
+
+def uub_level(M: float | np.ndarray, Lambda: np.ndarray, K: np.ndarray, c: float) -> float:
+    """V* that V ends below when V̇ ≤ −xᵀQx + c, Q = diag(ΛKΛ, K) (law 8: c = ρε/4).
+
+    ``M``: the inertia matrices the arm goes through (a stack), or a bound µ2 with M ≤ µ2 I.
+    Wherever V > V* = c · max over M of λmax(Q^(−1/2) P(M) Q^(−1/2)), xᵀQx > c and so V̇ < 0:
+    V ends below V*.
     """
     Qh = np.concatenate((Lambda * Lambda * K, K)) ** -0.5
-    P = _P_bound(M_max, Lambda, K)
-    return c * float(np.linalg.eigvalsh(Qh[:, None] * P * Qh[None, :])[-1])
+    P = _P(_as_M(M, Lambda.size), Lambda, K)
+    return c * float(np.linalg.eigvalsh(Qh[:, None] * P * Qh[None, :])[:, -1].max())
 
 
-def uub_radius(M_min: float, M_max: float, Lambda: np.ndarray, K: np.ndarray, c: float) -> float:
-    """The ball ‖x‖ ends in: sqrt(V*/p1), p1 = λmin P(µ1) ≤ λmin P(q) for µ1 I ≤ M(q)."""
-    p1 = float(np.linalg.eigvalsh(_P_bound(M_min, Lambda, K))[0])
-    return math.sqrt(uub_level(M_max, Lambda, K, c) / p1)
+def uub_radius(
+    M_low: float | np.ndarray,
+    M_high: float | np.ndarray,
+    Lambda: np.ndarray,
+    K: np.ndarray,
+    c: float,
+) -> float:
+    """The ball ‖x‖ ends in: sqrt(V*/p1), p1 = min λmin P(M) over ``M_low`` (µ1 or matrices)."""
+    p1 = float(np.linalg.eigvalsh(_P(_as_M(M_low, Lambda.size), Lambda, K))[:, 0].min())
+    return math.sqrt(uub_level(M_high, Lambda, K, c) / p1)
 
 
 @register

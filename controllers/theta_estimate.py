@@ -69,6 +69,10 @@ class PseudoInertiaMetric:
         self.W = L.T @ L  # (10, 10), symmetric positive definite
         self.W_inv = np.linalg.inv(self.W)
 
+    def norm2(self, T: np.ndarray) -> float:
+        """Σ over rows of ‖J_ℓ(θ_b)‖²_F = θ_bᵀWθ_b (rows (nb, 10))."""
+        return float(np.sum((T @ self.W) * T))
+
     def to_J(self, T: np.ndarray) -> np.ndarray:
         """Rows θ_b (nb, 10) → J_ℓ (nb, 4, 4)."""
         ell = self.length
@@ -99,26 +103,27 @@ class PseudoInertiaMetric:
         reliable when J has eigenvalues near the floor, which the projection leaves behind.
         """
         il, il2 = 1.0 / self.length, 1.0 / self.length**2
+        sqrt = math.sqrt
         for m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz in T.tolist():
             half = 0.5 * (ixx + iyy + izz)
-            J = (
-                ((half - ixx) * il2 - floor, -ixy * il2, -ixz * il2, hx * il),
-                (-ixy * il2, (half - iyy) * il2 - floor, -iyz * il2, hy * il),
-                (-ixz * il2, -iyz * il2, (half - izz) * il2 - floor, hz * il),
-                (hx * il, hy * il, hz * il, m - floor),
-            )
-            L = [[0.0] * 4 for _ in range(4)]
-            for i in range(4):
-                Li = L[i]
-                d = J[i][i] - sum(x * x for x in Li[:i])
-                if not d > 0.0:
-                    return False
-                Li[i] = math.sqrt(d)
-                for j in range(i + 1, 4):
-                    Lj = L[j]
-                    Lj[i] = (
-                        J[j][i] - sum(a * b for a, b in zip(Lj[:i], Li[:i], strict=True))
-                    ) / Li[i]
+            # J − floor·𝟙 = L Lᵀ, unrolled (rows/columns: x, y, z, mass)
+            a = (half - ixx) * il2 - floor
+            if not a > 0.0:
+                return False
+            l00 = sqrt(a)
+            l10, l20, l30 = -ixy * il2 / l00, -ixz * il2 / l00, hx * il / l00
+            a = (half - iyy) * il2 - floor - l10 * l10
+            if not a > 0.0:
+                return False
+            l11 = sqrt(a)
+            l21 = (-iyz * il2 - l20 * l10) / l11
+            l31 = (hy * il - l30 * l10) / l11
+            a = (half - izz) * il2 - floor - l20 * l20 - l21 * l21
+            if not a > 0.0:
+                return False
+            l32 = (hz * il - l30 * l20 - l31 * l21) / sqrt(a)
+            if not m - floor - l30 * l30 - l31 * l31 - l32 * l32 > 0.0:
+                return False
         return True
 
     def project(self, T: np.ndarray, floor: float) -> tuple[np.ndarray, bool]:
