@@ -247,6 +247,39 @@ def test_law6_without_projection_refuses_a_nonphysical_estimate() -> None:
         c.torque(State(0.01, q, dq, np.full(2, 50.0)), ref)
 
 
+def test_law6_V_uses_the_true_theta_and_state(robot) -> None:
+    nominal, truth, heavier = robot
+    n = nominal.nv
+    c = AdaptiveID(nominal, {"omega": 6.0, "gamma": 3.0})
+    q, dq, ref = random_case(nominal, 3)
+    noisy = State(0.0, q + 0.01, dq, 0 * q)  # the law sees noise; V uses the true q
+    c.torque(noisy, ref)
+    P = error_lyapunov_matrix(*second_order_gains(c.params, n))
+    x = xvec(q, dq, ref)
+    m = PseudoInertiaMetric(c.params.length)
+    for tm in (truth, heavier):
+        V, bound = c.lyapunov(noisy, ref, Truth(tm, q, dq, np.zeros(n)))
+        err = (c.theta_hat - tm.theta).reshape(-1, 10)[np.unique(c._idx // 10)]
+        assert V == pytest.approx(x @ P @ x + m.norm2(err) / c.params.gamma)
+        assert bound == pytest.approx(-x @ x)
+
+
+def test_law8_V_uses_the_true_M(robot) -> None:
+    nominal, truth, heavier = robot
+    n = nominal.nv
+    c = PassivityRobust(nominal, {"rho": 1.0})
+    q, dq, ref = random_case(nominal, 2)
+    state = State(0.0, q, dq, 0 * q)
+    c.torque(state, ref)
+    e, r = q - ref.q_d, dq - ref.dq_d + c._L * (q - ref.q_d)
+    for tm in (truth, heavier):
+        V, _ = c.lyapunov(state, ref, Truth(tm, q, dq, np.zeros(n)))
+        assert V == pytest.approx(0.5 * r @ tm.M(q) @ r + e @ (c._L * c._K * e))
+        assert c.signals()["theta_err_norm"] == pytest.approx(
+            np.linalg.norm(nominal.theta - tm.theta)
+        )
+
+
 # --------------------------------------------------------------------------- laws 7, 8, 9
 
 
@@ -441,6 +474,22 @@ def test_identifiable_directions() -> None:
     assert identifiable_basis(planar, selected(planar, "payload")).shape == (10, 4)
     assert identifiable_basis(ur5, selected(ur5, "payload")).shape == (10, 10)
     assert identifiable_basis(planar, selected(planar, "all")).shape[1] == 6
+
+
+def test_a_planar_arm_cannot_separate_the_payload_mass_from_the_links() -> None:
+    """Adapting every body of planar2, the payload-mass direction is not identifiable: it
+    lies partly outside the span of Yᵀ (m₂ enters only with link 1's I and m c)."""
+    m = build_robot("planar2").nominal
+    idx = selected(m, "all")
+    U = identifiable_basis(m, idx)
+    e_mass = np.zeros(idx.size)
+    e_mass[m.payload_slice.start] = 1.0
+    assert np.linalg.norm(e_mass - U @ (U.T @ e_mass)) > 0.1
+    # with the links known (payload only), the mass is identifiable
+    idx = selected(m, "payload")
+    U = identifiable_basis(m, idx)
+    e_mass = np.eye(10)[0]
+    assert np.linalg.norm(e_mass - U @ (U.T @ e_mass)) < 1e-9
 
 
 def test_excitation_window_integrates_over_the_last_T() -> None:

@@ -374,6 +374,23 @@ def test_law9_one_posture_reveals_the_mass_but_not_the_centre_of_mass() -> None:
     )
 
 
+def test_law9_with_wrong_links_the_monitor_flags_payload_only_adaptation() -> None:
+    """Links 20 % heavy in the model. Adapting the payload only: flagged, m̂ wrong (measured
+    0.20 kg for 0.5), V rises at times, yet the tracking looks fine (late |e| 0.004 rad).
+    Adapting every body: the assumption holds and V never rises."""
+    part = run("36_planar2_adaptive_wrong_links_payload_only")
+    full = run("38_planar2_adaptive_wrong_links_all_bodies")
+    mp = compute_metrics(part.trace, part.scenario)
+    mf = compute_metrics(full.trace, full.scenario)
+    assert mp["assumption_violated_fraction"] == 1.0 and mf["assumption_violated_fraction"] == 0.0
+    assert mp["payload_mass_error_final"] > 0.2
+    dV = np.diff(part.trace.V)
+    assert (dV > 1e-6 * part.trace.V[0]).sum() > 10  # the certificate is broken ...
+    assert np.abs(part.trace.e[late(part)]).max() < 0.01  # ... though the tracking hides it
+    assert np.diff(full.trace.V).max() <= 1e-6 * full.trace.V[0]
+    assert np.abs(full.trace.e[late(full)]).max() < 0.01
+
+
 # --------------------------------------------------------------------------- the lab's face
 
 
