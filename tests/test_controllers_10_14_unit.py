@@ -148,7 +148,7 @@ def test_qp_fits_the_control_period() -> None:
 # --------------------------------------------------------------------------- helpers
 
 
-OURS = ("sliding_mode", "inverse_jacobian", "transpose_jacobian")
+OURS = ("sliding_mode", "inverse_jacobian", "transpose_jacobian", "multiple_model")
 NO_CERTIFICATE = ("inverse_jacobian",)
 
 
@@ -390,3 +390,50 @@ def test_ik_refuses_an_unreachable_reference_before_the_run() -> None:
     for t in np.linspace(0.0, 1.0, 11):
         q_d, dq_d, _ = lazy(float(t))
     assert lazy.held_since is not None and not dq_d.any()
+
+
+# --------------------------------------------------------------------------- law 12
+
+
+def test_multiple_model_regressors_give_momentum_and_the_balance() -> None:
+    """Y_p θ + armature∘q̇ = M q̇ and Y_w θ = g − Cᵀq̇ (C from Pinocchio's Coriolis matrix)."""
+    true = ur5().with_payload(Payload(mass=1.5))
+    c = make_controller("multiple_model", true)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        q, dq = rng.uniform(-2, 2, 6), rng.uniform(-1, 1, 6)
+        Yp, Yw = c.regressors(q, dq)
+        th = true.theta
+        assert np.allclose(Yp @ th + true.armature * dq, true.M(q) @ dq, atol=1e-10)
+        assert np.allclose(Yw @ th, true.g(q) - true.C(q, dq).T @ dq, atol=1e-6)
+
+
+def test_multiple_model_hypotheses_and_live_edits() -> None:
+    m = planar2()
+    c = make_controller("multiple_model", m, {"models": 2, "mass_0": 0.5, "mass_1": 1.5})
+    assert [s.model.payload.mass for s in c.subs] == [0.5, 1.5]
+    names = c.signal_names()
+    assert {"J0", "J3", "e_id0", "active", "active_mass", "switches"} <= set(names)
+    assert len(names) == 4 + 4 + 3  # fixed: four slots whatever N is
+    st_, ref = state_ref(2, 0)
+    c.torque(st_, ref)
+    c.torque(State(0.001, st_.q, st_.dq, st_.ddq), ref)
+    subs = c.subs
+    c.update_params(gamma=3.0, hysteresis=0.5)  # the index and the rule: the race goes on
+    assert c.subs is subs and c._prev is not None
+    c.update_params(mass_1=2.0)  # new hypotheses: new models, a new race
+    assert c.subs is not subs and c._prev is None
+    with pytest.raises(ParamError, match="'models'.*outside the allowed range"):
+        c.update_params(models=5)
+    with pytest.raises(ParamError, match="expected one of computed_torque"):
+        c.update_params(base="pd")
+
+
+def test_multiple_model_drives_with_the_active_model() -> None:
+    m = planar2()
+    c = make_controller("multiple_model", m, {"models": 3})
+    st_, ref = state_ref(2, 1)
+    tau = c.torque(st_, ref)
+    assert np.array_equal(tau, c.subs[c.active].torque(st_, ref))
+    truth = Truth(m, st_.q, st_.dq, np.zeros(2))
+    assert c.lyapunov(st_, ref, truth) == c.subs[c.active].lyapunov(st_, ref, truth)

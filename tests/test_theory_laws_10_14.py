@@ -260,3 +260,47 @@ def test_a_cartesian_circle_tracked_in_joint_space_through_ik() -> None:
     assert np.abs(X - X_d).max() < 1e-4
     R0 = m.ee_pose(tr.q[0])[1]
     assert np.abs(m.ee_pose(tr.q[-1])[1] - R0).max() < 1e-3
+
+
+# --------------------------------------------------------------------------- law 12: models
+
+
+def switch_times(tr: Trace) -> np.ndarray:
+    a = tr.signals["active"]
+    return tr.t[1:][np.diff(a) != 0]
+
+
+def test_the_active_model_settles_on_the_true_payload_and_switches_after_a_pickup() -> None:
+    """Catalog 48: hypotheses 0, 1, 2 kg; the hand carries 1 kg, then 2 kg from t = 2 s.
+
+    Measured: the 1 kg model takes over at 0.11 s and drives until the pickup; the 2 kg model
+    takes over at 2.82 s and keeps driving; two switches in all. The right model's filtered
+    prediction error is 0.02 N·m against 0.65 N·m for the wrong ones."""
+    tr = Simulation(load_scenario("48_planar2_multiple_model_pickup")).run()
+    assert tr.status == "ok", tr.message
+    t, a = tr.t, tr.signals["active"]
+    for j in range(3):  # every index and identification error is in the trace
+        assert np.isfinite(tr.signals[f"J{j}"][1:]).all() and f"e_id{j}" in tr.signals
+    assert np.isnan(tr.signals["J3"]).all()  # the unused fourth slot
+    before = (t > 0.5) & (t < 2.0)
+    assert np.all(a[before] == 1) and np.all(tr.signals["active_mass"][before] == 1.0)
+    sw = switch_times(tr)
+    assert sw.size == 2 and sw[0] < 0.5 and 2.0 < sw[1] < 3.5, sw
+    assert np.all(a[t > sw[1]] == 2)
+    e = {j: tr.signals[f"e_id{j}"][before] for j in range(3)}
+    assert e[1].max() < 0.1 * min(e[0].min(), e[2].min())
+    # while the wrong model drives after the pickup the error grows; then it shrinks again
+    e_norm = tr.e_norm
+    gap = (t > 2.0) & (t < sw[1])
+    assert e_norm[gap].max() > 10 * e_norm[(t > 1.5) & (t < 2.0)].max()
+    assert e_norm[t > sw[1] + 0.8].max() < 0.1 * e_norm[gap].max()
+
+
+def test_hysteresis_prevents_chattering_between_models() -> None:
+    """With velocity noise, h = 0 and no dwell time switch many times; the defaults twice."""
+    sc = load_scenario("48_planar2_multiple_model_pickup").replace(noise={"dq_std": 0.01})
+    calm = Simulation(sc).run()
+    params = {**sc.controller.params, "hysteresis": 0.0, "dwell": 0.0}
+    jumpy = Simulation(sc.replace(controller={"name": "multiple_model", "params": params})).run()
+    assert switch_times(calm).size == 2
+    assert switch_times(jumpy).size >= 6
