@@ -18,6 +18,7 @@ _FAMILIES: tuple[str, ...] = (
     "passivity_adaptive",
     "sliding_mode",
     "cartesian",
+    "hybrid",
     "interaction",
     "impedance",
 )
