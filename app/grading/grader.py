@@ -211,9 +211,19 @@ def _run_file(
                 runs[spec.name] = run
                 if run.failure is not None and run.failure.get("fatal"):
                     box.close()
+                if run.failure is not None and run.failure.get("kind") == "forbidden":
+                    break
         finally:
             if box is not None:
                 box.close()
+        cheat = next(
+            (r for r in runs.values() if (r.failure or {}).get("kind") == "forbidden"), None
+        )
+        if cheat is not None:  # the whole submission scores 0: no need to run the rest
+            f = SandboxError("forbidden", cheat.message, fatal=True)
+            for s in a.scenarios:
+                runs.setdefault(s.name, _failed_run(s, f))
+            break
     return [runs[s.name] for s in a.scenarios if s.name in runs]
 
 
