@@ -15,6 +15,7 @@ _FAMILIES: tuple[str, ...] = (
     "robust",
     "adaptive",
     "passivity",
+    "passivity_robust",
     "passivity_adaptive",
     "sliding_mode",
     "cartesian",

@@ -29,8 +29,9 @@ from controllers.base import (
     second_order_gains,
 )
 from controllers.model import Payload, RobotModel
-from controllers.passivity import PassivityBased, PassivityRobust, uub_level, uub_radius
+from controllers.passivity import PassivityBased
 from controllers.passivity_adaptive import PassivityAdaptive
+from controllers.passivity_robust import PassivityRobust, uub_level, uub_radius
 from controllers.robust import RobustID, ultimate_bound_level, ultimate_bound_radius
 from controllers.theta_estimate import (
     ExcitationWindow,

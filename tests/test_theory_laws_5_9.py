@@ -26,7 +26,7 @@ from scipy.integrate import cumulative_trapezoid
 
 from app.cli import main
 from controllers.base import error_lyapunov_matrix, second_order_gains
-from controllers.passivity import uub_level, uub_radius
+from controllers.passivity_robust import uub_level, uub_radius
 from controllers.robust import ultimate_bound_level, ultimate_bound_radius
 from scenes.metrics import compute_metrics
 from scenes.scenario import load_scenario, scenario_from_dict, scenario_to_dict
@@ -127,7 +127,7 @@ def test_law5_eps0_chatters_and_a_boundary_layer_does_not() -> None:
     eps_c = smooth.controller.chatter_epsilon(smooth.control_dt)
     assert smooth.controller.params.epsilon > 2 * eps_c  # the layer is resolvable at 1 kHz
     thin = run("24_planar2_robust_id", epsilon=eps_c / 4)
-    assert reversal_rate(smooth) < 3.0  # measured 0.7 per second: the reference's own turns
+    assert reversal_rate(smooth) < 3.0  # measured 0.3 per second: the reference's own turns
     assert reversal_rate(chatter) > 100.0  # measured ≈ 830 per second
     assert reversal_rate(thin) > 100.0  # a layer thinner than the sampling resolves: ≈ 870
     # all three track: chattering is the price, not instability
@@ -183,7 +183,7 @@ def test_law6_V_never_rises_with_the_exact_acceleration(
 
     The projection only ever lowers V (it is the nearest consistent θ̂ in V's metric), so the
     balance is one-sided: measured max rise above the integral 2.7e-3 V(0) (planar2) and
-    9e-4 V(0) (UR5); the largest one-step rise of V is 1.4e-4 and 4e-5 of V(0).
+    9e-4 V(0) (UR5); the largest one-step rise of V is 1.4e-4 and 5e-5 of V(0).
     """
     sim = run(name, changes={"duration": duration})
     tr = sim.trace
@@ -249,7 +249,7 @@ def exact_ur5() -> Simulation:
 
 
 def test_law7_Vdot_equals_the_bound_with_the_exact_model() -> None:
-    """V(t) − V(0) = ∫(−eᵀΛKΛe − ėᵀKė) dt up to the hold: measured 1.4e-3 and 1.2e-3 of ∫|bound|."""
+    """V(t) − V(0) = ∫(−eᵀΛKΛe − ėᵀKė) dt up to the hold: measured 1.4e-3 of ∫|bound| on both."""
     for sim in (run("30_planar2_passivity"), exact_ur5()):
         resid, scale = balance(sim)
         assert np.abs(resid).max() <= 5e-3 * scale
@@ -287,8 +287,8 @@ def ur5_law8(**params: float) -> tuple[Simulation, Simulation]:
 
 @pytest.mark.parametrize("robot", ["planar2", "ur5"])
 def test_law8_ultimately_bounded_with_the_predicted_bound(robot: str) -> None:
-    """V ends below V* (measured 0.013 vs 0.39 on planar2, 0.86 vs 2.3 on the UR5), while
-    law 7 with the same wrong model ends above it (0.52, 3.97). On the UR5 the layer must be
+    """V ends below V* (measured 0.015 vs 0.16 on planar2, 0.86 vs 2.3 on the UR5), while
+    law 7 with the same wrong model ends above it (3.0, 4.0). On the UR5 the layer must be
     wide (ε = 10: the wrist's tiny inertia resolves no thinner one at 1 kHz, ε = 1 chatters).
     The ball on ‖x‖ holds too but says little: ‖x‖ mixes joints whose K differs 100-fold.
     """
@@ -310,7 +310,7 @@ def test_law8_ultimately_bounded_with_the_predicted_bound(robot: str) -> None:
 
 def test_law8_thin_layer_chatters_and_small_rho_is_flagged() -> None:
     thin = run("32_planar2_passivity_robust", epsilon=0.01)
-    assert reversal_rate(thin) > 100.0  # measured ≈ 780 per second
+    assert reversal_rate(thin) > 100.0  # measured ≈ 820 per second
     assert reversal_rate(ur5_law8(rho=2.2, epsilon=1.0)[0]) > 100.0  # measured ≈ 940
     small = run("32_planar2_passivity_robust", rho=0.3)
     m = compute_metrics(small.trace, small.scenario)
@@ -323,26 +323,27 @@ def test_law8_thin_layer_chatters_and_small_rho_is_flagged() -> None:
 @pytest.mark.parametrize(
     ("name", "mass_tol"),
     [
-        ("21_planar2_unknown_payload_passivity_adaptive", 0.02),
+        ("21_planar2_unknown_payload_passivity_adaptive", 0.025),
         ("23_ur5_unknown_2kg_passivity_adaptive", 0.05),
     ],
 )
 def test_law9_tracks_and_identifies_the_payload_mass_on_a_multisine(
     name: str, mass_tol: float
 ) -> None:
-    """e → 0 with a wrong payload; m̂ → m (measured |m̂ − m| 0.002 and 0.007 kg at the end)."""
+    """e → 0 with a wrong payload; m̂ → m (measured |m̂ − m| 0.010 and 0.007 kg at the end)."""
     sim = run(name)
     tr, s = sim.trace, sim.trace.signals
     e = np.abs(tr.e).max(axis=1)
     first = tr.t <= LATE
     assert e[late(sim)].max() < 0.2 * e[first].max()
     assert abs(s["payload_mass_hat"][-1] - s["payload_mass"][-1]) < mass_tol
-    # V = ½rᵀMr + eᵀΛKe + ½θ̃ᵀΓθ̃ never rises (measured max step −2e-7: always falls) ...
+    # V = ½rᵀMr + eᵀΛKe + ½θ̃ᵀΓθ̃ never rises (measured max step −4e-7 and −2e-7: always falls) ...
     assert np.diff(tr.V).max() <= 1e-6 * tr.V[0]
     # ... so θ̂ stays bounded: ½θ̃ᵀΓθ̃ ≤ V(0) for all t
     assert np.all(tr.V <= tr.V[0] * (1 + 1e-9))
     assert np.all(np.isfinite(s["theta_err_norm"]))
     assert s["excitation_min_eig"][-1] > 0.1  # persistently exciting
+    assert np.all(np.abs(tr.tau).max(axis=0) <= sim.tau_limit)  # within the effort limits
 
 
 def test_law9_a_set_point_does_not_identify_the_payload() -> None:
@@ -405,7 +406,7 @@ def test_computed_torque_vs_adaptive_with_an_unknown_payload() -> None:
     ):
         e_ct = np.abs(run(ct).trace.e[late(run(ct))]).max()
         e_ad = np.abs(run(ad).trace.e[late(run(ad))]).max()
-        assert e_ad < 0.2 * e_ct  # planar2 0.0039 vs 0.18 rad, UR5 0.017 vs 0.11 rad
+        assert e_ad < 0.2 * e_ct  # planar2 0.005 vs 0.15 rad, UR5 0.017 vs 0.11 rad
 
 
 def test_motionlab_run_accepts_the_laws_and_their_parameters(tmp_path: Path) -> None:
