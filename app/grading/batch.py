@@ -3,8 +3,8 @@
 Each worker process runs :func:`app.grading.grade`; a controller file still gets a sandbox
 child of its own inside the worker. The pool uses the "spawn" start method (a server's
 threads are never forked). A worker that dies breaks the pool; the submissions still pending
-are then graded again one pool each, so only the one that kills its worker gets an ``error``
-result. A later scale-out (Dask) can keep this signature.
+are then graded again in a pool each (``workers`` at a time), so only the one that kills its
+worker gets an ``error`` result. A later scale-out (Dask) can keep this signature.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import multiprocessing
 import os
 import traceback
 from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from datetime import UTC, datetime
 from typing import Any
@@ -35,6 +35,16 @@ def _error(a: Assignment, sub: Submission, message: str) -> GradeResult:
         graded_at=datetime.now(UTC).isoformat(timespec="seconds"),
         id=sub.id,
     )
+
+
+def _outcome(fut: Future[GradeResult], a: Assignment, sub: Submission) -> GradeResult | None:
+    """The future's result; None when the worker died (the pool is broken)."""
+    try:
+        return fut.result()
+    except BrokenProcessPool:
+        return None
+    except Exception:  # the grader itself failed on this submission
+        return _error(a, sub, "grading this submission failed: " + traceback.format_exc(limit=2))
 
 
 def _grade_one(a: Assignment, sub: Submission, options: dict[str, Any]) -> GradeResult:
@@ -61,26 +71,20 @@ def grade_many(
         return [_grade_one(a, s, options) for s in subs]
     results: list[GradeResult | None] = [None] * len(subs)
     ctx = multiprocessing.get_context("spawn")
-    pending = list(range(len(subs)))
-    # Round 0 shares one pool; if a worker dies the pool breaks, and every submission still
-    # pending is graded again in a pool of its own, so only the one that kills its worker fails.
-    for round_ in range(2):
-        groups = [pending] if round_ == 0 else [[i] for i in pending]
-        for group in groups:
-            with ProcessPoolExecutor(max_workers=min(n, len(group)), mp_context=ctx) as pool:
-                futures = {pool.submit(_grade_one, a, subs[i], options): i for i in group}
-                for fut in as_completed(futures):
-                    i = futures[fut]
-                    try:
-                        results[i] = fut.result()
-                    except BrokenProcessPool:
-                        pass  # graded again (alone) in the next round
-                    except Exception:  # the grader failed on this submission
-                        msg = "grading this submission failed: " + traceback.format_exc(limit=2)
-                        results[i] = _error(a, subs[i], msg)
-        pending = [i for i in pending if results[i] is None]
-        if not pending:
-            break
-    for i in pending:
-        results[i] = _error(a, subs[i], "the grading worker process died on this submission")
+    with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
+        futures = {pool.submit(_grade_one, a, s, options): i for i, s in enumerate(subs)}
+        for fut in as_completed(futures):
+            results[futures[fut]] = _outcome(fut, a, subs[futures[fut]])
+    # A worker died and broke the pool: grade what is left again, each in a pool of its own
+    # (n at a time), so that only the submission that kills its worker gets an error.
+    pending = [i for i, r in enumerate(results) if r is None]
+
+    def alone(i: int) -> GradeResult:
+        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as one:
+            r = _outcome(one.submit(_grade_one, a, subs[i], options), a, subs[i])
+        return r or _error(a, subs[i], "the grading worker process died on this submission")
+
+    with ThreadPoolExecutor(max_workers=n) as threads:
+        for i, r in zip(pending, threads.map(alone, pending), strict=True):
+            results[i] = r
     return [r for r in results if r is not None]
