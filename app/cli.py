@@ -4,6 +4,7 @@
                   [--payload-estimate KG] [--duration S] [--out DIR]
     motionlab list [robots|controllers|scenarios]
     motionlab bench [--robot ur5] [--steps N]
+    motionlab bench-lab [--robot ur5] [--sessions 1,5,10] [--seconds S]
     motionlab serve [--host H] [--port P]
     motionlab assignment check FILE
     motionlab grade ASSIGNMENT SUBMISSION [--format json|gradescope|prairielearn] [--out DIR]
@@ -124,6 +125,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_bench_lab(args: argparse.Namespace) -> int:
+    from app.bench_lab import run_bench_lab
+
+    try:
+        sessions = [int(x) for x in args.sessions.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"--sessions expects numbers like 1,5,10, got {args.sessions!r}") from None
+    if not sessions or min(sessions) < 1:
+        raise UsageError(f"--sessions expects positive numbers like 1,5,10, got {args.sessions!r}")
+    print(run_bench_lab(sessions, robot=args.robot, seconds=args.seconds))
+    return EXIT_OK
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     try:
         from app.lab.server import serve  # the browser lab
@@ -168,6 +182,12 @@ def make_parser() -> argparse.ArgumentParser:
     b.add_argument("--robot", default="ur5")
     b.add_argument("--steps", type=int, default=5000)
     b.set_defaults(fn=cmd_bench)
+
+    bl = sub.add_parser("bench-lab", help="how many browser sessions one lab process holds")
+    bl.add_argument("--robot", default="ur5")
+    bl.add_argument("--sessions", default="1,5,10,15,20", metavar="N,N,...")
+    bl.add_argument("--seconds", type=float, default=8.0, help="measurement time per N")
+    bl.set_defaults(fn=cmd_bench_lab)
 
     s = sub.add_parser("serve", help="start the browser lab")
     s.add_argument("--host", default="127.0.0.1")

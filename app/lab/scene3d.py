@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 import trimesh
+from viser._messages import SetOrientationMessage
 
 from scenes.robots import build_robot
 
@@ -149,6 +150,7 @@ class ArmView:
     ) -> None:
         self.geom = geom
         self.data = geom.model.createData()
+        self._queue = scene._queue_scene_message  # type: ignore[attr-defined]
         self.root = scene.add_frame(root, show_axes=False)  # type: ignore[attr-defined]
         self.paths = [root]
         self.frames: list[object] = [self.root]
@@ -177,15 +179,21 @@ class ArmView:
         self.q: np.ndarray | None = None
 
     def update(self, q: np.ndarray) -> None:
-        """Set the joint frames for configuration q (only the moving joints' rotations)."""
+        """Set the joint frames for configuration q (only the moving joints' rotations; nothing
+        is sent when q has not changed)."""
+        if self.q is not None and np.array_equal(self.q, q):
+            return
         m, d = self.geom.model, self.data
         pin.forwardKinematics(m, d, q)
+        queue = self._queue
         for i in range(1, m.njoints):
             M = d.liMi[i]
-            f = self.frames[i]
-            f.wxyz = wxyz(M.rotation)  # type: ignore[attr-defined]
+            x, y, z, w = pin.Quaternion(M.rotation).coeffs()
+            # One SetOrientationMessage per joint, queued as the frame handle's setter would,
+            # without its per-call validation (viser 1.1.1 internals; tests check the picture).
+            queue(SetOrientationMessage(self.paths[i], (float(w), float(x), float(y), float(z))))
             if self.geom.prismatic[i]:
-                f.position = M.translation  # type: ignore[attr-defined]
+                self.frames[i].position = M.translation  # type: ignore[attr-defined]
         self.q = np.array(q, dtype=float)
 
     def ee_position(self) -> np.ndarray:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
+import warnings
 from typing import Any
 
 import viser
@@ -20,6 +21,9 @@ import viser
 from app.lab.session import LabSession
 from app.lab.share import ShareCodeError, code_from_request_path, decode_state
 from app.lab.view import LabView
+
+# A tab that closes mid-frame: the rest of that frame goes nowhere, which is fine.
+warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
 
 
 class LabServer:
@@ -66,6 +70,7 @@ class LabServer:
             view = self.views.pop(client.client_id, None)
             self.closed += 1
         if view is not None:
+            view.closed = True  # no more frames for a closed tab
             view.session.close()
             view.session = None  # type: ignore[assignment]
 
@@ -97,3 +102,18 @@ def serve(host: str = "127.0.0.1", port: int = 8000, workers: int | None = None)
     finally:
         lab.stop()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m app.lab.server [--host H] [--port P]`` (the benchmark starts it this way)."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m app.lab.server")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    args = p.parse_args(argv)
+    return serve(args.host, args.port)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -24,7 +24,7 @@ from scenes.robots import ROBOTS, get_robot_spec
 from scenes.scenario import TORQUE_LIMIT_MODES
 from scenes.trajectories import TRAJECTORIES
 
-PLOT_HZ = 10.0
+PLOT_HZ = 8.0
 STATUS_HZ = 10.0
 PAYLOAD_MAX = {"planar2": 5.0, "pendulum": 5.0, "double_pendulum": 0.5, "ur5": 5.0, "panda": 3.0}
 RATES = ("physics rate", "500 Hz", "250 Hz", "100 Hz", "50 Hz", "20 Hz")
@@ -85,6 +85,7 @@ class LabView:
         self._last_plot = self._last_status = 0.0
         self._status_shown = ""
         self.plot_updates = 0
+        self.closed = False
         self.session = LabSession(state, view=None, start=False)
         self._build_gui()
         self.rebuild(self.session)
@@ -526,6 +527,8 @@ class LabView:
 
     # ------------------------------------------------------------------ frames
     def frame(self, session: LabSession) -> None:
+        if self.closed:
+            return
         s = session
         now = time.perf_counter()
         sim, sim_b = s.sim, s.sim_b
@@ -534,16 +537,17 @@ class LabView:
             self.arm_a.update(sim.d.qpos)
             self.trail_a.add(self.arm_a.ee_position())
             ref = sim.reference(sim.t)
+            joint = ref.q_d is not None
+            self.ghost.visible = joint
+            if self.target.visible != (not joint):
+                self.target.visible = not joint
             if ref.q_d is not None:
-                self.ghost.visible = True
-                self.target.visible = False
                 self.ghost.update(ref.q_d)
                 self.trail_d.add(self.ghost.ee_position())
             else:
-                self.ghost.visible = False
-                self.target.visible = True
                 assert ref.X_d is not None
-                self.target.position = ref.X_d
+                if not np.array_equal(self.target.position, ref.X_d):
+                    self.target.position = ref.X_d
                 self.trail_d.add(ref.X_d)
             self.arm_b.visible = sim_b is not None
             if sim_b is not None:

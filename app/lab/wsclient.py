@@ -7,7 +7,7 @@ first one), sends msgpack messages, and decodes the server's windows: two little
 uint64 sizes, a zstd-compressed msgpack body ``{"messages": [...]}`` and raw binary buffers.
 
 It keeps the GUI it was sent (uuid → type, props, value), counts the windows that moved the
-arm (scene-node updates), and collects downloaded files.
+arm (joint-frame orientations), and collects downloaded files.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ class LabClient:
         self.files: dict[str, bytearray] = {}
         self._transfers: dict[str, str] = {}
         self.windows = 0  # windows received
-        self.arm_windows = 0  # windows with at least one scene-node update
+        self.arm_windows = 0  # windows that turned at least one joint frame (the arm moved)
         self.bytes = 0
         self.connected = threading.Event()
         self.closed = threading.Event()
@@ -87,7 +87,7 @@ class LabClient:
         arm = False
         for m in messages:
             kind = m.get("type", "")
-            if kind == "SceneNodeUpdateMessage":
+            if kind == "SetOrientationMessage":  # a joint frame turned: the arm moved
                 arm = True
             elif not self.keep_gui:
                 continue
