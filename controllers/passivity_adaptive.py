@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.adaptive import AdaptationParams, AdaptiveBase
+from controllers.adaptation import AdaptationParams, AdaptiveBase
 from controllers.base import Reference, State, Truth, register
 from controllers.passivity import PassivityBase, PassivityGains
 from controllers.pd import joint_reference

@@ -32,10 +32,10 @@ from controllers.model import Payload, RobotModel
 from controllers.passivity import PassivityBased
 from controllers.passivity_adaptive import PassivityAdaptive
 from controllers.passivity_robust import PassivityRobust, uub_level, uub_radius
+from controllers.pseudo_inertia import PseudoInertiaMetric
 from controllers.robust import RobustID, ultimate_bound_level, ultimate_bound_radius
 from controllers.theta_estimate import (
     ExcitationWindow,
-    PseudoInertiaMetric,
     ThetaMonitor,
     identifiable_basis,
     selected,
