@@ -45,6 +45,7 @@ ARC = [
     ("10_sliding_mode", "sliding mode"),
     ("11_multiple_models", "multiple models"),
     ("12_flexible_joints", "flexible joints"),
+    ("13_touching_the_world", "interaction"),
 ]
 
 
@@ -360,6 +361,14 @@ def _claim_12(state: dict, tr: Trace) -> None:
     assert _final_err(tr) < 0.01  # q1 = q2 = q_d at rest
 
 
+def _claim_13(state: dict, tr: Trace) -> None:
+    # the oscillation of the end mass grows about tenfold every 0.8 s (poles 2.87 ± 5.02j)
+    t, x2 = np.asarray(tr.t), np.abs(np.asarray(tr.q)[:, 1])
+    early = x2[(t >= 1.8) & (t < 2.6)].max()
+    late = x2[(t >= 2.6) & (t < 3.4)].max()
+    assert 6.0 < late / early < 15.0, late / early
+
+
 def _catalog(name: str) -> dict:
     from scenes.scenario import load_scenario, scenario_to_dict
 
@@ -380,6 +389,7 @@ CLAIMS: dict[tuple[str, str], Callable[[dict, Trace], None]] = {
     ("10_sliding_mode", "weak_gain"): _claim_10,
     ("11_multiple_models", "pickup"): _claim_11,
     ("12_flexible_joints", "steady"): _claim_12,
+    ("13_touching_the_world", "spring"): _claim_13,
 }
 
 
