@@ -431,6 +431,8 @@ def test_math_errors_name_the_command_and_the_line() -> None:
     with pytest.raises(MathError, match="cannot render the formula"):
         render_math("\\frac{a}{")
     assert 'width="-0.1667em"' in render_math("a\\!b")  # MathML Core has no named spaces
+    with pytest.raises(MathError, match=r"row spacing \\\\\[4pt\] .* not supported"):
+        render_math("\\begin{cases} a \\\\[4pt] b \\end{cases}")
 
 
 def _lesson(tmp_path: Path, body: str, name: str = "50_test.md") -> lessons_mod.Lesson:

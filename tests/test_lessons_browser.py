@@ -216,3 +216,7 @@ def test_every_lesson_page_loads_in_chromium(server: _Server, page: object, slug
     assert pg.locator(".tryit button").count() >= 2
     assert not errors, errors
     pg.screenshot(path=str(ARTIFACTS / f"lesson_page_{slug}.png"))
+    proof = pg.locator("aside.proof").first
+    if proof.count():
+        proof.scroll_into_view_if_needed()
+        pg.screenshot(path=str(ARTIFACTS / f"lesson_proof_{slug}.png"))

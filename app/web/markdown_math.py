@@ -37,6 +37,9 @@ from markdown_it.token import Token
 __all__ = ["MathError", "make_markdown", "render_markdown", "render_math"]
 
 _UNKNOWN_COMMAND = re.compile(r">(\\[A-Za-z]+)<")
+_ROW_SPACING = re.compile(
+    r"\\\\\[\s*-?[\d.]+\s*(pt|em|ex|mm|cm|mu)\s*\]"
+)  # \\[4pt]: latex2mathml prints "[4pt]"
 # latex2mathml writes named MathML 3 spaces that MathML Core does not know
 _NAMED_SPACES = {
     "negativethinmathspace": "-0.1667em",
@@ -51,6 +54,12 @@ class MathError(ValueError):
 
 def render_math(tex: str, *, display: bool = False) -> str:
     """One formula as a MathML ``<math>`` element (``display="block"`` for display math)."""
+    spacing = _ROW_SPACING.search(tex)
+    if spacing:
+        raise MathError(
+            f"row spacing {spacing.group(0)} in ${tex}$ is not supported (it would show as text); "
+            "end the row with a plain \\\\"
+        )
     try:
         out = _latex_to_mathml(tex, display="block" if display else "inline")
     except Exception as ex:  # latex2mathml raises its own classes for unbalanced input
