@@ -70,7 +70,14 @@ class AdaptationParams:
 
 
 class AdaptiveBase(Controller):
-    """θ̂ as controller state, its projection and its monitors (laws 6 and 9)."""
+    """θ̂ as controller state, its projection and its monitors (laws 6 and 9).
+
+    Signals: θ̂ against the true θ (``theta_err_norm``, ``theta_err_identifiable``, the payload
+    mass and centre of mass θ̂ implies next to the true ones, see ``ThetaMonitor``), the
+    excitation level ``excitation_min_eig`` of the reference, ``projection_active`` and
+    ``assumption_ok``: 1 while the plant is inside the law's model class (the parameters not
+    adapted are exact and the plant has no joint damping, which the model lacks).
+    """
 
     theta_in_model: ClassVar[bool] = True  # the law evaluates M̂(θ̂) ... (law 6), or only Y θ̂
 
@@ -143,9 +150,11 @@ class AdaptiveBase(Controller):
         s["excitation_min_eig"] = self._excite.level
         s["theta_err_identifiable"] = float(np.linalg.norm(err[self._idx] @ self._excite.U))
         s["projection_active"] = self._projected
-        # the proof needs the parameters that are not adapted to be exact
+        # the proof needs the plant inside the model class: the parameters that are not
+        # adapted exact, and no joint damping (the model has none)
         rest = err[self._rest]
-        s["assumption_ok"] = 1.0 if not rest.size or np.abs(rest).max() <= 1e-9 else 0.0
+        exact = not rest.size or float(np.abs(rest).max()) <= 1e-9
+        s["assumption_ok"] = float(exact and not np.any(truth.B_damp))
         return self._metric.norm2(err.reshape(-1, 10)[self._bodies]) / (2.0 * self.params.gamma)
 
     def signals(self) -> dict[str, float]:

@@ -95,7 +95,8 @@ class PassivityRobust(PassivityBase):
     ``uub_level`` and ‖x‖ inside ``uub_radius``.
 
     Monitor: ``theta_err_norm`` = ‖θ0 − θ‖ (all parameters, true θ), ``rho``, and
-    ``assumption_ok`` (1 while the uncertain part is within ρ and the rest exact).
+    ``assumption_ok`` (1 while the uncertain part is within ρ, the rest exact and the plant
+    has no joint damping, which the model lacks).
     """
 
     name = "passivity_robust"
@@ -143,7 +144,7 @@ class PassivityRobust(PassivityBase):
         s["rho"] = rho
         inside = float(np.linalg.norm(err[self._idx])) <= rho
         exact_rest = not self._rest.size or float(np.abs(err[self._rest]).max()) <= 1e-9
-        s["assumption_ok"] = float(inside and exact_rest)
+        s["assumption_ok"] = float(inside and exact_rest and not np.any(truth.B_damp))
         return V, bound + 0.25 * rho * self.params.epsilon
 
     def signals(self) -> dict[str, float]:

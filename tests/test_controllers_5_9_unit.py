@@ -265,6 +265,23 @@ def test_law6_V_uses_the_true_theta_and_state(robot) -> None:
         assert bound == pytest.approx(-x @ x)
 
 
+def test_the_adaptive_and_robust_monitors_flag_unmodelled_damping(robot) -> None:
+    nominal, truth, _ = robot
+    n = nominal.nv
+    q, dq, ref = random_case(nominal, 0)
+    state = State(0.0, q, dq, 0 * q)
+    for c in (
+        AdaptiveID(nominal, {"adapt": "all"}),
+        PassivityAdaptive(nominal, {"adapt": "all"}),
+        PassivityRobust(nominal, {"rho": 100.0}),
+    ):
+        c.torque(state, ref)
+        c.lyapunov(state, ref, Truth(truth, q, dq, np.zeros(n)))
+        assert c.signals()["assumption_ok"] == 1.0
+        c.lyapunov(state, ref, Truth(truth, q, dq, np.full(n, 0.1)))
+        assert c.signals()["assumption_ok"] == 0.0
+
+
 def test_law8_V_uses_the_true_M(robot) -> None:
     nominal, truth, heavier = robot
     n = nominal.nv
