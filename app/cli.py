@@ -6,6 +6,7 @@
     motionlab bench [--robot ur5] [--steps N]
     motionlab bench-lab [--robot ur5] [--sessions 1,5,10] [--seconds S]
     motionlab serve [--host H] [--port P]
+    motionlab ports SCENARIO [--direction X,Y,Z] [--out DIR]
     motionlab assignment check FILE
     motionlab grade ASSIGNMENT SUBMISSION [--format json|gradescope|prairielearn] [--out DIR]
 
@@ -94,13 +95,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_list(args: argparse.Namespace) -> int:
     from controllers.base import controller_classes
-    from scenes.robots import ROBOTS
+    from scenes.robots import ROBOTS, SCENES
     from scenes.scenario import catalog_paths, load_scenario
 
     what = args.what
     if what in (None, "robots"):
         print("Robots:")
         for name, spec in ROBOTS.items():
+            print(f"  {name:18s} {spec.description}")
+        print("Interaction scenes (robot + what it touches):")
+        for name, spec in SCENES.items():
             print(f"  {name:18s} {spec.description}")
     if what in (None, "controllers"):
         print("Controllers:")
@@ -115,6 +119,43 @@ def cmd_list(args: argparse.Namespace) -> int:
         for p in catalog_paths():
             sc = load_scenario(p)
             print(f"  {p.stem:34s} {sc.title or sc.description}")
+    return EXIT_OK
+
+
+def cmd_ports(args: argparse.Namespace) -> int:
+    """The controlled robot's port: Z(jω), its phase, passive or not, poles alone and coupled."""
+    from app.port_plot import plot_port
+    from scenes.linearize import port_report
+    from scenes.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    direction = None
+    if args.direction:
+        try:
+            direction = [float(x) for x in args.direction.split(",")]
+        except ValueError:
+            direction = []
+        if len(direction) != 3 or not any(direction):
+            raise UsageError(f"--direction expects three numbers X,Y,Z, got {args.direction!r}")
+    rep = port_report(sc, direction=direction)
+    out = Path(args.out or Path("runs") / sc.name)
+    out.mkdir(parents=True, exist_ok=True)
+    d = rep.to_dict()
+    (out / "ports.json").write_text(json.dumps(d, indent=2) + "\n")
+    plot_port(rep, out / "ports.png")
+    worst = max(d["poles_alone"], key=lambda z: z[0])
+    print(
+        f"{sc.name}: port along {rep.direction}: {'passive' if rep.passive else 'NOT passive'}"
+        f" (max |phase Z| = {d['max_abs_phase_deg']:.1f}°); alone: max Re λ = {worst[0]:.4g}"
+    )
+    if d["poles_coupled"] is not None:
+        c = max(d["poles_coupled"], key=lambda z: z[0])
+        print(
+            f"  coupled to {d['environment'][0]:g} N/m, {d['environment'][1]:g} N·s/m: "
+            f"{'stable' if d['stable_coupled'] else 'UNSTABLE'}, max Re λ = {c[0]:.4g} "
+            f"± {abs(c[1]):.4g}j"
+        )
+    print(f"  wrote {out}/ports.json, ports.png")
     return EXIT_OK
 
 
@@ -177,6 +218,12 @@ def make_parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("list", help="robots, controllers and catalog scenarios")
     ls.add_argument("what", nargs="?", choices=["robots", "controllers", "scenarios"])
     ls.set_defaults(fn=cmd_list)
+
+    po = sub.add_parser("ports", help="an interaction port: impedance, passivity, coupled poles")
+    po.add_argument("scenario", help="a scenario TOML file (or a catalog name)")
+    po.add_argument("--direction", metavar="X,Y,Z", help="port axis (default: the scene's)")
+    po.add_argument("--out", metavar="DIR", help="output folder (default runs/SCENARIO)")
+    po.set_defaults(fn=cmd_ports)
 
     b = sub.add_parser("bench", help="cost of the simulation loop vs the bare calls")
     b.add_argument("--robot", default="ur5")

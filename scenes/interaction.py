@@ -83,6 +83,7 @@ class _Scene:
     kind: str = ""
     defaults = Environment()
     limits: dict[str, tuple[float, float]] = {}  # allowed range of each field that applies
+    port_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)  # world axis of the contact
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -142,6 +143,7 @@ class SpringEnvironment(_Scene):
     kind = "spring"
     defaults = Environment(stiffness=0.0, damping=0.0, position=0.0)
     limits = {"stiffness": (0.0, 1e7), "damping": (0.0, 1e5), "position": (-10.0, 10.0)}
+    port_direction = (1.0, 0.0, 0.0)
 
     def edit_spec(self, spec: mujoco.MjSpec, ee_frame: str) -> None:
         inner = spec.add_tendon(name="inner_spring", stiffness=[self.k, 0, 0])

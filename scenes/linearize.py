@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -28,8 +30,9 @@ import numpy as np
 from controllers.base import Controller, Reference, State
 from controllers.ports import Port, closed_loop_port
 from scenes.robots import Robot
+from scenes.scenario import Scenario
 
-__all__ = ["closed_loop_matrix", "robot_port"]
+__all__ = ["PortReport", "closed_loop_matrix", "port_report", "robot_port"]
 
 
 def _forward(m: mujoco.MjModel, d: mujoco.MjData, q: np.ndarray, dq: np.ndarray) -> None:
@@ -128,3 +131,88 @@ def closed_loop_matrix(
 
     f(np.zeros(2 * nv))
     return _jac(f, np.zeros(2 * nv), eps)
+
+
+@dataclass(frozen=True)
+class PortReport:
+    """A scenario's port at a glance: Z(jω), its phase, the passivity flag and the poles."""
+
+    scenario: str
+    direction: tuple[float, float, float]  # world axis of the port
+    q0: np.ndarray  # (nv,) the rest point
+    omega: np.ndarray  # (N,) rad/s
+    Z: np.ndarray  # (N,) complex, N·s/m
+    phase_deg: np.ndarray  # (N,)
+    passive: bool  # stable alone and |phase| ≤ 90° on the grid
+    poles_alone: np.ndarray  # the controlled robot touching nothing
+    environment: tuple[float, float] | None  # (stiffness N/m, damping N·s/m) it is coupled to
+    poles_coupled: np.ndarray | None
+
+    def to_dict(self) -> dict[str, Any]:
+        def cplx(a: np.ndarray) -> list[list[float]]:
+            return [[float(z.real), float(z.imag)] for z in a]
+
+        coupled = self.poles_coupled
+        return {
+            "scenario": self.scenario,
+            "direction": list(self.direction),
+            "q0": self.q0.tolist(),
+            "passive": self.passive,
+            "max_abs_phase_deg": float(np.abs(self.phase_deg).max()),
+            "poles_alone": cplx(self.poles_alone),
+            "stable_alone": bool(np.all(self.poles_alone.real < 0)),
+            "environment": list(self.environment) if self.environment else None,
+            "poles_coupled": cplx(coupled) if coupled is not None else None,
+            "stable_coupled": bool(np.all(coupled.real < 0)) if coupled is not None else None,
+            "omega": self.omega.tolist(),
+            "Z_abs": np.abs(self.Z).tolist(),
+            "phase_deg": self.phase_deg.tolist(),
+        }
+
+
+def port_report(
+    scenario: Scenario,
+    omega: np.ndarray | None = None,
+    direction: Sequence[float] | None = None,
+) -> PortReport:
+    """The scenario's controller holding the end effector at rest at the initial pose.
+
+    The reference is replaced by "stay here" (q_d = q0, or X_d = X(q0)), so q0 is a rest
+    point; the port is along the scene's contact axis (two_mass: x, the wall: its normal z)
+    unless ``direction`` is given; an interaction scene's environment spring (and damper) is
+    coupled on that axis for ``poles_coupled``.
+    """
+    from scenes.simulation import Simulation  # the one builder of plant + controller
+
+    sim = Simulation(scenario)
+    robot, ctrl = sim.robot, sim.controller
+    q0 = np.array(scenario.q0 if scenario.q0 is not None else robot.q_home, dtype=float)
+    if sim.reference(0.0).q_d is not None:
+        ref = Reference(q_d=q0, dq_d=np.zeros_like(q0), ddq_d=np.zeros_like(q0))
+    else:
+        X0 = robot.truth.ee_pose(q0)[0]
+        ref = Reference(X_d=X0, dX_d=np.zeros(3), ddX_d=np.zeros(3))
+    scene = robot.spec.interaction
+    if direction is not None:
+        n = tuple(float(x) for x in direction)
+    else:
+        n = scene.port_direction if scene is not None else (0.0, 0.0, 1.0)
+    port = robot_port(robot, ctrl, ref, q0, n)
+    w = np.logspace(-2, 4, 1200) if omega is None else np.asarray(omega, dtype=float)
+    env = None
+    coupled = None
+    if robot.environment is not None and robot.environment.stiffness is not None:
+        env = (float(robot.environment.stiffness), float(robot.environment.damping or 0.0))
+        coupled = port.coupled(*env).poles()
+    return PortReport(
+        scenario=scenario.name,
+        direction=(float(n[0]), float(n[1]), float(n[2])),
+        q0=q0,
+        omega=w,
+        Z=port.impedance(w),
+        phase_deg=port.phase_deg(w),
+        passive=port.is_passive(w),
+        poles_alone=port.poles(),
+        environment=env,
+        poles_coupled=coupled,
+    )

@@ -7,11 +7,15 @@ scene builds and compared with the hand-written model of controllers/ports.py.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
 import scipy.linalg
 
+from app.cli import main
 from controllers.base import ControllerError, Reference, State, make_controller
 from controllers.ports import Port, PortError, two_mass
 from scenes.linearize import closed_loop_matrix, robot_port
@@ -242,3 +246,21 @@ def test_environment_is_validated_and_editable_live() -> None:
     assert W[0] == pytest.approx(-100.0 * (sim.d.qpos[1] - 0.01))
     tr = Simulation(scenario_from_dict({**base, "robot": "planar2"})).run()
     assert tr.status == "controller_error" and "no force sensor" in tr.message
+
+
+def test_ports_command_reports_the_phase_and_the_verdict(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+
+    assert main(["ports", "61_two_mass_force_feedback_coupled", "--out", str(tmp_path)]) == 0
+    d = json.loads((tmp_path / "ports.json").read_text())
+    assert d["passive"] is False and d["stable_alone"] is True and d["stable_coupled"] is False
+    assert max(z[0] for z in d["poles_coupled"]) == pytest.approx(2.8727, abs=1e-4)
+    assert max(d["max_abs_phase_deg"], *map(abs, d["phase_deg"])) > 170.0
+    assert (tmp_path / "ports.png").stat().st_size > 10_000
+    assert "NOT passive" in capsys.readouterr().out
+    assert main(["ports", "62_two_mass_pd_coupled", "--out", str(tmp_path)]) == 0
+    d = json.loads((tmp_path / "ports.json").read_text())
+    assert d["passive"] is True and d["stable_coupled"] is True
+    assert main(["ports", "62_two_mass_pd_coupled", "--direction", "1,0", "--out", "x"]) == 2
+    assert "--direction expects three numbers X,Y,Z" in capsys.readouterr().err
