@@ -85,6 +85,7 @@ class AdaptiveBase(Controller):
         super().configure()  # cooperative: law 9 mixes in the passivity gains
         p = self.params
         self._idx = selected(self.model, p.adapt)  # adapted entries of θ, whole bodies
+        self._cols = slice(int(self._idx[0]), int(self._idx[-1]) + 1)  # the same, contiguous
         self._bodies = np.unique(self._idx // 10)  # (nb_a,) adapted bodies
         self._rest = np.setdiff1d(np.arange(10 * self.model.nbodies), self._idx)
         self._metric = PseudoInertiaMetric(p.length)
@@ -122,14 +123,13 @@ class AdaptiveBase(Controller):
         off.
         """
         p = self.params
-        rows = self.theta_hat.reshape(-1, 10)
-        step = (grad.reshape(-1, 10) @ self._metric.W_inv) * (dt * p.gamma)
-        rows[self._bodies] -= step
+        rows = self.theta_hat.reshape(-1, 10)[self._cols.start // 10 : self._cols.stop // 10]
+        rows -= (grad.reshape(-1, 10) @ self._metric.W_inv) * (dt * p.gamma)  # a view: θ̂ moves
         self._projected = 0.0
         if p.projection:
-            fixed, changed = self._metric.project(rows[self._bodies], p.floor)
+            fixed, changed = self._metric.project(rows, p.floor)
             if changed:
-                rows[self._bodies] = fixed
+                rows[:] = fixed
                 self._projected = 1.0
         if self.theta_in_model:
             self._est.set_theta(self.theta_hat)
@@ -140,7 +140,7 @@ class AdaptiveBase(Controller):
         Persistent excitation is a property of the reference (control-laws.md law 9), so the
         level is computed from it, free of sensor noise and of the law's own error.
         """
-        self._excite.add(self.model.Y(q_d, dq_d, ddq_d)[:, self._idx], dt)
+        self._excite.add(self.model.Y(q_d, dq_d, ddq_d)[:, self._cols], dt)
 
     def _theta_energy(self, truth: Truth) -> float:
         """½θ̃ᵀΓθ̃ = ‖J_ℓ(θ̃)‖²_F/(2γ) over the adapted bodies (true θ); updates signals."""
@@ -148,7 +148,7 @@ class AdaptiveBase(Controller):
         s = self._sig
         s.update(self._monitor.values)
         s["excitation_min_eig"] = self._excite.level
-        s["theta_err_identifiable"] = float(np.linalg.norm(err[self._idx] @ self._excite.U))
+        s["theta_err_identifiable"] = float(np.linalg.norm(err[self._cols] @ self._excite.U))
         s["projection_active"] = self._projected
         # the proof needs the plant inside the model class: the parameters that are not
         # adapted exact, and no joint damping (the model has none)

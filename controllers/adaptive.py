@@ -83,7 +83,7 @@ class AdaptiveID(AdaptiveBase):
         if self._prev is not None and dt > 0.0:
             q0, dq0, y0 = self._prev
             ddq = state.ddq if self.params.acceleration == "exact" else (dq - dq0) / dt
-            Ys = self.model.Y(q0, dq0, ddq)[:, self._idx]  # Y does not depend on θ
+            Ys = self.model.Y(q0, dq0, ddq)[:, self._cols]  # Y does not depend on θ
             self._step_theta(Ys.T @ y0, dt)  # θ̂̇ = −Γ⁻¹ YᵀM̂⁻¹ w
             self.excite(q_d, dq_d, ddq_d, dt)
         self._t_prev = state.t

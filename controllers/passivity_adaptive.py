@@ -55,7 +55,7 @@ class PassivityAdaptive(PassivityBase, AdaptiveBase):
         dt = state.t - self._t_prev
         self._t_prev = state.t
         if dt > 0.0:
-            self._step_theta(Y[:, self._idx].T @ r, dt)
+            self._step_theta(Y[:, self._cols].T @ r, dt)
             self.excite(*joint_reference(self, ref), dt)
         return Y @ self.theta_hat + self.model.armature * a - self._K * r
 

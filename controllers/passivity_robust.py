@@ -113,6 +113,7 @@ class PassivityRobust(PassivityBase):
     def configure(self) -> None:
         super().configure()
         self._idx = selected(self.model, self.params.uncertain)
+        self._cols = slice(int(self._idx[0]), int(self._idx[-1]) + 1)  # contiguous block
         self._rest = np.setdiff1d(np.arange(10 * self.model.nbodies), self._idx)
         self._theta0 = self.model.theta
         if getattr(self, "_monitor_of", None) is not self.model:
@@ -125,14 +126,14 @@ class PassivityRobust(PassivityBase):
     def torque(self, state: State, ref: Reference) -> np.ndarray:
         _, _, v, a, r = self.sliding(state.q, state.dq, ref)
         Y = self.model.Y_sl(state.q, state.dq, v, a)  # (n, 10 nb)
-        z = Y[:, self._idx].T @ r
+        z = Y[:, self._cols].T @ r
         zn = math.sqrt(float(z @ z))
         rho, eps = self.params.rho, self.params.epsilon
         theta = self._theta0.copy()
         if zn > eps:
-            theta[self._idx] -= (rho / zn) * z
+            theta[self._cols] -= (rho / zn) * z
         elif eps > 0.0:
-            theta[self._idx] -= (rho / eps) * z
+            theta[self._cols] -= (rho / eps) * z
         self._sig["delta_theta_norm"] = float(np.linalg.norm(theta - self._theta0))
         return Y @ theta + self.model.armature * a - self._K * r
 
@@ -142,7 +143,7 @@ class PassivityRobust(PassivityBase):
         s, rho = self._sig, self.params.rho
         s["theta_err_norm"] = float(np.linalg.norm(err))
         s["rho"] = rho
-        inside = float(np.linalg.norm(err[self._idx])) <= rho
+        inside = float(np.linalg.norm(err[self._cols])) <= rho
         exact_rest = not self._rest.size or float(np.abs(err[self._rest]).max()) <= 1e-9
         s["assumption_ok"] = float(inside and exact_rest and not np.any(truth.B_damp))
         return V, bound + 0.25 * rho * self.params.epsilon

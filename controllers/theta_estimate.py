@@ -32,7 +32,10 @@ _BLOCKS = 10  # the excitation window is a ring of this many partial integrals
 
 
 def selected(model: RobotModel, which: str) -> np.ndarray:
-    """Indices into θ of the parameters a law treats as unknown ("payload" or "all")."""
+    """Indices into θ of the parameters a law treats as unknown ("payload" or "all").
+
+    Always a contiguous run of whole bodies (the laws index θ with the matching slice).
+    """
     if which == "payload":
         s = model.payload_slice
         return np.arange(s.start, s.stop)
