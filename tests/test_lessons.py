@@ -9,6 +9,7 @@ The browser test is in ``test_lessons_browser.py``.
 from __future__ import annotations
 
 import html.parser
+import json
 import re
 import urllib.parse
 import warnings
@@ -178,24 +179,34 @@ def _pending_or_state(preset: lessons_mod.Preset) -> dict:
         pytest.skip(msg)
 
 
-def _run(state: dict, controller: dict | None = None) -> Trace:
-    sc = scenario_from_dict(state["scenario"])
-    if controller is None:
-        return Simulation(sc).run()
-    return Simulation(sc, controller=controller["name"], params=controller["params"]).run()
+PRESET_RUN_S = 3.0  # a preset's smoke run is capped (the answer checks run the whole scenario)
+
+
+def _run(state: dict, controller: dict | None = None, duration: float | None = None) -> Trace:
+    key = json.dumps([state["scenario"], controller, duration], sort_keys=True)
+    if key not in _TRACES:  # the answer checks rerun presets: simulate each once per worker
+        sc = scenario_from_dict(state["scenario"])
+        kw = {} if controller is None else {"controller": controller["name"]}
+        params = None if controller is None else controller["params"]
+        _TRACES[key] = Simulation(sc, params=params, **kw).run(duration)
+    return _TRACES[key]
+
+
+_TRACES: dict[str, Trace] = {}
 
 
 @pytest.mark.parametrize(("slug", "preset"), PRESETS, ids=[f"{s}:{p.id}" for s, p in PRESETS])
 def test_preset_loads_and_runs_headless(slug: str, preset: lessons_mod.Preset) -> None:
     state = _pending_or_state(preset)
-    trace = _run(state)
     if preset.expect == "diverge":
+        trace = _run(state)
         assert trace.status != "ok", f"{preset.where} is meant to diverge but ran to the end"
     else:
+        trace = _run(state, duration=min(PRESET_RUN_S, state["scenario"]["duration"]))
         assert trace.status == "ok", f"{preset.where}: {trace.status}: {trace.message}"
         assert np.all(np.isfinite(np.asarray(trace.q)))
     if state["compare"]:
-        other = _run(state, state["compare"])
+        other = _run(state, state["compare"], duration=PRESET_RUN_S)
         assert other.status == "ok", f"{preset.where} compare: {other.status}: {other.message}"
     # the lab link carries the preset's state (its share code decodes to it)
     url = lessons_mod.lab_url(preset, "http://127.0.0.1:9")
