@@ -65,7 +65,11 @@ class AdaptationParams:
         log=True,
     )
     excitation_window: float = param(
-        2.0, unit="s", help="window T of the excitation level λmin ∫YᵀY dt", bounds=(1e-3, 1e3)
+        2.0,
+        unit="s",
+        help="window T of the excitation level λmin ∫YᵀY dt",
+        slider=(0.5, 20.0),
+        bounds=(1e-3, 1e3),
     )
 
 

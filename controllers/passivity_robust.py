@@ -32,12 +32,12 @@ class PassivityRobustParams(PassivityGains):
         bounds=_GE0,
     )
     epsilon: float = param(
-        0.1,
+        1.0,
         unit="N·m",
-        help="boundary layer ε on ‖Y_slᵀr‖ (0: the discontinuous law)",
-        slider=(0.0, 2.0),
+        help="boundary layer ε on ‖Y_slᵀr‖ (0: the discontinuous law; too thin chatters)",
+        slider=(0.01, 20.0),
         bounds=_GE0,
-        step=0.01,
+        log=True,
     )
 
 

@@ -32,9 +32,9 @@ class RobustIDParams(ComputedTorqueParams):
     epsilon: float = param(
         0.05,
         help="boundary layer ε on ‖w‖, w = B_eᵀPx (0: the discontinuous law, it chatters)",
-        slider=(0.0, 1.0),
+        slider=(1e-4, 1.0),
         bounds=_GE0,
-        step=0.005,
+        log=True,
     )
     rho_form: str = param(
         "constant",
