@@ -30,7 +30,6 @@ wall, how deep the ball sinks, from MuJoCo's contact distance).
 
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields, replace
@@ -274,17 +273,9 @@ class Wall(_Scene):
         body = _id(m, mujoco.mjtObj.mjOBJ_BODY, ee_frame)
         f6 = np.zeros(6)
 
-        half = np.array(self.half_size)
-        free = {"contact_force": 0.0, "penetration": 0.0}
-
         def sense(d: mujoco.MjData) -> tuple[np.ndarray, dict[str, float]]:
-            # Contacts and their forces at the current state (after mj_step they belong to the
-            # start of the last physics step; the held torque is in d.ctrl already). Positions
-            # first (cheap): a ball clear of the slab has no contact, and no mj_forward is spent.
-            mujoco.mj_kinematics(m, d)
-            out = np.maximum(np.abs(d.xpos[body] - d.geom_xpos[wall]) - half, 0.0)
-            if math.sqrt(float(out @ out)) > self.radius + 1e-4:  # the slab is axis-aligned
-                return np.zeros(6), dict(free)
+            # contacts and their forces at the current state (after mj_step they belong to the
+            # start of the last physics step); the held torque is in d.ctrl already
             mujoco.mj_forward(m, d)
             w = np.zeros(6)
             depth = 0.0
