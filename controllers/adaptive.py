@@ -40,7 +40,8 @@ class AdaptiveID(AdaptiveBase):
     Law:  τ = M̂(q; θ̂) a_q + Ĉ(q, q̇; θ̂) q̇ + ĝ(q; θ̂),  a_q = q̈_d − K_P e − K_D ė,
           θ̂̇ = −Γ⁻¹ φᵀ B_eᵀP x,  φ = M̂(q; θ̂)⁻¹ Y(q, q̇, q̈).
 
-    Closed loop: ẋ = A x + B_e φ θ̃ (θ̃ = θ̂ − θ). With V = xᵀPx + θ̃ᵀΓθ̃ the update makes
+    Closed loop: ẋ = A x + B_e φ θ̃ (θ̃ = θ̂ − θ). With Γ = W/γ (the pseudo-inertia metric of
+    ``pseudo_inertia.py``) and V = xᵀPx + θ̃ᵀΓθ̃ the update makes
     V̇ = −xᵀQx ≤ 0 exactly (Q = I; the reported bound), so x → 0 and θ̂ stays bounded;
     θ̂ → θ only under persistent excitation. The law needs q̈: ``acceleration = exact`` uses
     the plant's, ``finite_difference`` differences the measured q̇ (sensor noise divided by
@@ -48,9 +49,10 @@ class AdaptiveID(AdaptiveBase):
 
     Discrete time: at each control step θ̂ is first moved with the previous period's data
     (its q, q̇, x, M̂, and the q̈ measured over that period: explicit Euler), then τ uses it.
-    With ``projection`` θ̂ is pulled back to physically plausible values (M̂ stays
-    invertible); the V̇ equality is for steps where the projection is idle
-    (signal ``projection_active``). V is evaluated with the true x and the true θ.
+    With ``projection`` θ̂ is pulled back onto physically consistent bodies, so M̂ stays
+    invertible; being the nearest such θ̂ in V's metric it can only lower V (signal
+    ``projection_active``). Without it a non-physical θ̂ stops the run with a message.
+    V is evaluated with the true x and the true θ.
     """
 
     name = "adaptive_id"

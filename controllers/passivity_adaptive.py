@@ -26,12 +26,14 @@ class PassivityAdaptive(PassivityBase, AdaptiveBase):
     Law:  τ = Y_sl(q, q̇, v, a) θ̂ + armature ∘ a − K r,  θ̂̇ = −Γ⁻¹ Y_slᵀ r
           (v = q̇_d − Λe, a = q̈_d − Λė, r = ė + Λe; only the adapted parameters move).
 
-    Closed loop: M ṙ + C r + K r = Y_sl θ̃. With V = ½rᵀMr + eᵀΛKe + ½θ̃ᵀΓθ̃ (true M, θ̃ = θ̂ − θ
-    with the true θ) the update cancels the θ̃ term: V̇ = −eᵀΛKΛe − ėᵀKė ≤ 0 (the reported
-    bound). Claims: e → 0 and θ̂ bounded for any bounded smooth reference; θ̂ → θ (in the
-    directions the arm can identify) only under persistent excitation,
-    ∫_t^{t+T} Y_slᵀY_sl dt ≥ αI, which a multi-sine gives and a set-point does not (signal
-    ``excitation_min_eig``). Nothing inverts M̂(θ̂), so the projection is optional here.
+    Closed loop: M ṙ + C r + K r = Y_sl θ̃. With Γ = W/γ (``pseudo_inertia.py``) and
+    V = ½rᵀMr + eᵀΛKe + ½θ̃ᵀΓθ̃ (true M, θ̃ = θ̂ − θ with the true θ) the update cancels the θ̃
+    term: V̇ = −eᵀΛKΛe − ėᵀKė ≤ 0 (the reported bound). Claims: e → 0 and θ̂ bounded for any
+    bounded smooth reference; θ̂ → θ (in the directions the arm can identify) only under
+    persistent excitation, ∫_t^{t+T} YᵀY dt ≥ αI along the reference (signal
+    ``excitation_min_eig``). A multi-sine gives it; at a set-point θ̂ learns only what holding
+    that posture needs (the payload mass at most, never the whole θ). Nothing inverts
+    M̂(θ̂), so the projection is optional here (it can only lower V).
 
     Discrete time: each control step moves θ̂ by T·θ̂̇ evaluated at the current state (the
     period T from the time stamps), then applies τ with the new θ̂.
