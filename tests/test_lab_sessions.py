@@ -300,3 +300,56 @@ def test_a_closed_tab_frees_its_session(lab):
     after = rss_mb()
     print(f"\nRSS: before {base:.1f} MB, 3 tabs open {peak:.1f} MB, after closing {after:.1f} MB")
     assert after - base < 0.5 * max(peak - base, 1.0) + 15.0
+
+
+def test_live_rate_and_duration_edits_keep_the_run_going():
+    """A lower control rate mid-run holds τ longer (ZOH); the run still ends at its duration."""
+    sc = default_scenario_dict("planar2")
+    sc["duration"] = 1.0
+    s = LabSession({"scenario": sc, "speed": "max"})
+    try:
+        s.run_until(0.3)
+        s.set_rate(100.0)
+        s.wait_edits()
+        assert s.sim.control_dt == pytest.approx(0.01) and s.sim.running
+        s.set_duration(1.5)
+        wait_until(lambda: s.finished, 20, "the end of the run")
+        assert s.sim.t == pytest.approx(1.5, abs=0.006)
+        dt = np.diff(s.sim.trace.t)
+        assert dt.min() == pytest.approx(0.001) and dt[-20:].min() == pytest.approx(0.01)
+    finally:
+        s.close()
+
+
+def test_the_drawn_arm_follows_the_plant_kinematics():
+    """Pinocchio's visual model gives every catalog robot meshes; the display's forward
+    kinematics puts the end effector where the controllers' model does; an update sends one
+    orientation per joint and nothing when q has not changed."""
+    from app.lab.scene3d import ArmView, arm_geometry
+    from scenes.robots import ROBOTS, build_robot
+
+    class FakeScene:
+        def __init__(self) -> None:
+            self.sent: list[Any] = []
+
+        def _queue_scene_message(self, msg: Any) -> None:
+            self.sent.append(msg)
+
+        def __getattr__(self, name: str) -> Any:
+            return lambda *a, **k: type("H", (), {"visible": True})()
+
+    rng = np.random.default_rng(1)
+    for name in ROBOTS:
+        geom = arm_geometry(name)
+        assert geom.visual and all(p.faces.shape[1] == 3 for p in geom.visual), name
+        robot = build_robot(name)
+        scene = FakeScene()
+        arm = ArmView(scene, geom, "/arm")
+        q = robot.q_home + rng.uniform(-0.5, 0.5, robot.nv)
+        arm.update(q)
+        assert len(scene.sent) == robot.nv
+        np.testing.assert_allclose(arm.ee_position(), robot.truth.ee_pose(q)[0], atol=1e-12)
+        arm.update(q.copy())
+        assert len(scene.sent) == robot.nv  # unchanged: nothing sent
+    tris = sum(p.faces.shape[0] for p in arm_geometry("ur5").visual)
+    assert tris > 50_000  # the COLLADA meshes were read, not boxes

@@ -64,8 +64,14 @@ class View(Protocol):
 # --------------------------------------------------------------------------- presets
 
 
+# PD's default gains (K_D = 20 N·m·s/rad) are too stiff for the light links of these arms at
+# 1 kHz (K_D T / M > 2 diverges): their blank experiment starts with computed torque.
+BLANK_CONTROLLER = {"double_pendulum": "computed_torque", "panda": "computed_torque"}
+
+
 def default_scenario_dict(robot: str) -> dict[str, Any]:
-    """The blank experiment of a robot: PD + gravity compensation, a quintic move of 0.4 rad."""
+    """The blank experiment of a robot: PD + gravity compensation (computed torque for the light
+    arms of BLANK_CONTROLLER), a quintic move of 0.4 rad per joint in 2 s, 20 s long."""
     spec = get_robot_spec(robot)
     target = [round(q + 0.4, 4) for q in spec.q_home]
     sc = scenario_from_dict(
@@ -76,7 +82,7 @@ def default_scenario_dict(robot: str) -> dict[str, Any]:
             "robot": robot,
             "duration": 20.0,
             "trajectory": {"type": "quintic", "target": target, "duration": 2.0},
-            "controller": {"name": "pd_gravity", "params": {}},
+            "controller": {"name": BLANK_CONTROLLER.get(robot, "pd_gravity"), "params": {}},
         }
     )
     return scenario_to_dict(sc)
@@ -230,9 +236,9 @@ class LabSession:
             self.sim_b = Simulation(
                 sc, controller=cmp["name"], params=cmp["params"], max_samples=self.max_samples
             )
-        self.n_total = int(round(sc.duration / self.sim.control_dt))
         self.finished = False
-        self._rtf_mark = (time.perf_counter(), 0.0)
+        self._rtf_mark = self._rtf_win = (time.perf_counter(), 0.0)
+        self.rtf = 0.0
 
     def sims(self) -> list[Simulation]:
         return [self.sim] if self.sim_b is None else [self.sim, self.sim_b]
@@ -428,10 +434,6 @@ class LabSession:
             sim.scenario = self._scenario_obj()
 
         self.edit_scenario("control.rate", change, live)
-        with self._lock:
-            dt = float(self.scenario["physics"].get("dt", 0.001))
-            period = dt if rate is None else 1.0 / rate
-            self.n_total = int(round(float(self.scenario["duration"]) / period))
 
     def set_noise(self, q_std: float, dq_std: float) -> None:
         def change(d: dict[str, Any]) -> None:
@@ -450,8 +452,7 @@ class LabSession:
             d["duration"] = float(duration)
 
         def live(sim: Simulation) -> None:
-            self.n_total = int(round(duration / sim.control_dt))
-            if self.finished and sim.k < self.n_total:
+            if self.finished and not self._at_end(self.sim):
                 self.finished = False
 
         self.edit_scenario("duration", change, live)
@@ -505,7 +506,8 @@ class LabSession:
             self._rebuild_later("scenario")
 
     def set_robot(self, robot: str) -> None:
-        """Another robot: its blank experiment with the current controller (default gains)."""
+        """Another robot: its blank experiment with the current controller (default gains;
+        too stiff a law diverges with its message, and Reset with other gains recovers)."""
         get_robot_spec(robot)
         sc = default_scenario_dict(robot)
         name = self.scenario["controller"]["name"]
@@ -567,14 +569,18 @@ class LabSession:
         return " · ".join(msgs)
 
     # ------------------------------------------------------------------ the thread
+    def _at_end(self, sim: Simulation) -> bool:
+        """The run has reached the scenario's duration (the same step count as ``run()``)."""
+        return sim.t >= float(self.scenario["duration"]) - 0.5 * sim.control_dt
+
     def _step_all(self) -> bool:
         """One control period of every simulation still running; False when none advanced."""
         advanced = False
         for sim in self.sims():
-            if sim.running and sim.k < self.n_total:
+            if sim.running and not self._at_end(sim):
                 advanced = sim.step() or advanced
         self.steps += 1
-        if self.sim.k >= self.n_total and not self.finished:
+        if self._at_end(self.sim) and not self.finished:
             for sim in self.sims():
                 if sim.running:
                     sim.finish()
@@ -625,11 +631,9 @@ class LabSession:
     def _frame(self) -> None:
         self._shown_status = self.status
         now = time.perf_counter()
-        w, s = getattr(self, "_rtf_win", (now, self.sim.t))
+        w, s = self._rtf_win
         if now - w >= 0.5:
-            self.rtf = (self.sim.t - s) / (now - w)
-            self._rtf_win = (now, self.sim.t)
-        elif not hasattr(self, "_rtf_win"):
+            self.rtf = (self.sim.t - s) / (now - w)  # over the last half second or more
             self._rtf_win = (now, self.sim.t)
         self.frames += 1
         if self.view is not None:
