@@ -20,11 +20,13 @@ simulations (the server calls it when the tab closes).
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -88,19 +90,34 @@ def default_scenario_dict(robot: str) -> dict[str, Any]:
     return scenario_to_dict(sc)
 
 
-def presets() -> dict[str, dict[str, Any]]:
-    """Menu label → scenario dict: the catalog (grouped, in file order), then a blank per robot."""
-    out: dict[str, dict[str, Any]] = {}
-    for path in catalog_paths():
+def _group_key(label: str) -> tuple[int, str]:
+    """Sort "10. Sliding mode · ..." after "9. Multiple models · ...": by the group's number."""
+    head = label.split(".", 1)[0]
+    return (int(head) if head.isdigit() else 10**6, label)
+
+
+@functools.lru_cache(maxsize=4)
+def _presets(stamp: tuple[tuple[str, float], ...]) -> dict[str, dict[str, Any]]:
+    found: list[tuple[str, dict[str, Any]]] = []
+    for path, _ in stamp:
         try:
             sc = load_scenario(path)
         except (ScenarioError, ValueError):  # a broken catalog file must not break the lab
             continue
-        label = f"{sc.group or 'Catalog'} · {sc.title or path.stem}"
-        out[label] = scenario_to_dict(sc)
+        found.append(
+            (f"{sc.group or 'Catalog'} · {sc.title or Path(path).stem}", scenario_to_dict(sc))
+        )
+    out = dict(sorted(found, key=lambda kv: _group_key(kv[0])))
     for robot in ROBOTS:
         out[f"Blank · {get_robot_spec(robot).title}"] = default_scenario_dict(robot)
     return out
+
+
+def presets() -> dict[str, dict[str, Any]]:
+    """Menu label ("group · title") → scenario dict: the catalog sorted by group number, then a
+    blank experiment per robot. Read again only when a catalog file changes."""
+    stamp = tuple((str(p), p.stat().st_mtime) for p in catalog_paths())
+    return copy.deepcopy(_presets(stamp))
 
 
 def default_trajectory(space: str, robot: str) -> dict[str, Any]:
