@@ -19,9 +19,9 @@ about the frame origin, ``[F_x, F_y, F_z, M_x, M_y, M_z]``; the controller finds
 
 * two_mass: the environment tendon's force, −k_e(x2 − position) − b_e ẋ2, read from MuJoCo's
   tendon length and velocity (the same spring MuJoCo applies in ``qfrc_passive``);
-* wall: ``mujoco.mj_contactForce`` of every ball–wall contact, turned from the contact frame
-  into world axes (the contact normal points from geom1 to geom2; the force acts on geom2),
-  summed, with the moment of each force about the flange origin.
+* wall (:mod:`scenes.wall`): ``mujoco.mj_contactForce`` of every ball–wall contact, turned
+  from the contact frame into world axes (the contact normal points from geom1 to geom2; the
+  force acts on geom2), summed, with the moment of each force about the flange origin.
 
 Both also report scene signals for the trace: ``contact_force`` (N, the push along the contact
 normal, ≥ 0 for the wall) and ``penetration`` (m: spring compression x2 − position; for the
@@ -42,10 +42,11 @@ __all__ = [
     "ENVIRONMENT_FIELDS",
     "Environment",
     "InteractionError",
+    "Scene",
     "Sensor",
     "SpringEnvironment",
-    "Wall",
     "environment_values",
+    "object_id",
     "scene_specs",
 ]
 
@@ -77,7 +78,7 @@ def environment_values(env: Environment | Mapping[str, Any] | None) -> dict[str,
     return {k: getattr(env, k) for k in ENVIRONMENT_FIELDS}
 
 
-class _Scene:
+class Scene:
     """Shared plumbing: which environment fields apply, validation, defaults."""
 
     kind: str = ""
@@ -124,7 +125,7 @@ class _Scene:
         raise NotImplementedError
 
 
-def _id(m: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+def object_id(m: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     i = mujoco.mj_name2id(m, kind, name)
     if i < 0:
         raise InteractionError(f"the scene's MuJoCo model has no {kind.name[6:].lower()} {name!r}")
@@ -135,7 +136,7 @@ def _id(m: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
 
 
 @dataclass(frozen=True)
-class SpringEnvironment(_Scene):
+class SpringEnvironment(Scene):
     """The two-mass chain's inner spring k ∥ b3 and an environment spring k_e ∥ b_e on x2."""
 
     k: float = 100.0  # N/m, spring between the masses
@@ -156,18 +157,18 @@ class SpringEnvironment(_Scene):
         env.wrap_joint("x2", 1.0)
 
     def configure(self, m: mujoco.MjModel, env: Environment) -> None:
-        t = _id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
+        t = object_id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
         m.tendon_stiffness[t] = env.stiffness
         m.tendon_damping[t] = env.damping
         m.tendon_lengthspring[t] = (env.position, env.position)
 
     def detach(self, m: mujoco.MjModel) -> None:
-        t = _id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
+        t = object_id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
         m.tendon_stiffness[t] = m.tendon_damping[t] = 0.0
 
     def sensor(self, m: mujoco.MjModel, ee_frame: str) -> Sensor:
-        t = _id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
-        j = _id(m, mujoco.mjtObj.mjOBJ_JOINT, "x2")
+        t = object_id(m, mujoco.mjtObj.mjOBJ_TENDON, "environment")
+        j = object_id(m, mujoco.mjtObj.mjOBJ_JOINT, "x2")
         qa, va = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
 
         def sense(d: mujoco.MjData) -> tuple[np.ndarray, dict[str, float]]:
@@ -182,130 +183,13 @@ class SpringEnvironment(_Scene):
         return sense
 
 
-# --------------------------------------------------------------------------- a wall
-
-
-@dataclass(frozen=True)
-class Wall(_Scene):
-    """A slab whose face is the plane z = ``surface_z``, and a ball of radius ``radius`` on the
-    end-effector frame; the only colliding pair in the model.
-
-    The wall is a spring k_w ∥ damper b_w in N/m and N·s/m (``environment.stiffness``,
-    ``damping``), made of MuJoCo's soft contact: elliptic friction cone, constant impedance
-    I = 0.9 (solimp dmin = dmax) and direct solref (−k_mj, −b_mj). At rest MuJoCo's normal
-    force is f = aref/R with aref = k_mj·p/I (p the penetration) and R = (1 − I)/I · Â, where
-    Â is the ball body's translational inverse weight at the model's reference pose
-    (``body_invweight0``, a constant of the model). Choosing k_mj = k_w(1 − I)Â and
-    b_mj = b_w(1 − I)Â makes f = k_w p (+ b_w ṗ) in every configuration
-    (tests/test_interaction_wall.py measures it). Sliding friction coefficient 0.5.
-    """
-
-    surface_z: float = 0.2  # m, height of the wall's face
-    center: tuple[float, float] = (0.6, 0.1)  # m, (x, y) of the slab's centre
-    half_size: tuple[float, float, float] = (0.25, 0.25, 0.02)  # m, slab half-extents
-    radius: float = 0.02  # m, the tool ball
-    friction: float = 0.5  # sliding friction coefficient of the pair
-    kind = "wall"
-    defaults = Environment(stiffness=2e5, damping=1000.0)
-    limits = {"stiffness": (10.0, 1e7), "damping": (1e-3, 1e6)}
-    impedance: float = 0.9  # MuJoCo solimp (constant): the share of the constraint enforced
-
-    def _slab_origin(self) -> tuple[float, float, float]:
-        return (self.center[0], self.center[1], self.surface_z - self.half_size[2])
-
-    def edit_urdf(self, robot: ET.Element, ee_frame: str) -> None:
-        children = {j.find("child").get("link") for j in robot.findall("joint")}  # type: ignore[union-attr]
-        root = next(
-            ln.get("name") for ln in robot.findall("link") if ln.get("name") not in children
-        )
-        ET.SubElement(robot, "material", name="wall_green").append(
-            ET.Element("color", rgba="0.30 0.65 0.35 0.6")
-        )
-        link = ET.SubElement(robot, "link", name="wall")
-        vis = ET.SubElement(link, "visual")
-        geo = ET.SubElement(vis, "geometry")
-        ET.SubElement(geo, "box", size=" ".join(repr(2 * h) for h in self.half_size))
-        ET.SubElement(vis, "material", name="wall_green")
-        joint = ET.SubElement(robot, "joint", name="wall_joint", type="fixed")
-        ET.SubElement(joint, "parent", link=str(root))
-        ET.SubElement(joint, "child", link="wall")
-        ET.SubElement(joint, "origin", xyz=" ".join(map(repr, self._slab_origin())), rpy="0 0 0")
-        ee = next(ln for ln in robot.findall("link") if ln.get("name") == ee_frame)
-        ball = ET.SubElement(ee, "visual")
-        ET.SubElement(ET.SubElement(ball, "geometry"), "sphere", radius=repr(self.radius))
-
-    def edit_spec(self, spec: mujoco.MjSpec, ee_frame: str) -> None:
-        sphere, box = mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_BOX
-        common = {"contype": 2, "conaffinity": 2, "condim": 3, "group": 3}
-        spec.body("wall").add_geom(
-            name="wall",
-            type=box,
-            size=list(self.half_size),
-            friction=[self.friction, 0, 0],
-            rgba=[0.3, 0.65, 0.35, 0.6],
-            **common,
-        )
-        spec.body(ee_frame).add_geom(
-            name="tool_ball",
-            type=sphere,
-            size=[self.radius, 0, 0],
-            mass=0.0,
-            friction=[self.friction, 0, 0],
-            rgba=[0.85, 0.2, 0.2, 1.0],
-            **common,
-        )
-
-    def configure(self, m: mujoco.MjModel, env: Environment) -> None:
-        m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # the normal force is one row of its own
-        ball = _id(m, mujoco.mjtObj.mjOBJ_GEOM, "tool_ball")
-        scale = (1.0 - self.impedance) * float(m.body_invweight0[m.geom_bodyid[ball], 0])
-        assert env.stiffness is not None and env.damping is not None  # resolved
-        for g in (_id(m, mujoco.mjtObj.mjOBJ_GEOM, "wall"), ball):
-            m.geom_solimp[g] = (self.impedance, self.impedance, 0.001, 0.5, 2.0)
-            m.geom_solref[g] = (-env.stiffness * scale, -env.damping * scale)
-
-    def detach(self, m: mujoco.MjModel) -> None:
-        m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-
-    def sensor(self, m: mujoco.MjModel, ee_frame: str) -> Sensor:
-        wall = _id(m, mujoco.mjtObj.mjOBJ_GEOM, "wall")
-        ball = _id(m, mujoco.mjtObj.mjOBJ_GEOM, "tool_ball")
-        body = _id(m, mujoco.mjtObj.mjOBJ_BODY, ee_frame)
-        f6 = np.zeros(6)
-
-        def sense(d: mujoco.MjData) -> tuple[np.ndarray, dict[str, float]]:
-            # contacts and their forces at the current state (after mj_step they belong to the
-            # start of the last physics step); the held torque is in d.ctrl already
-            mujoco.mj_forward(m, d)
-            w = np.zeros(6)
-            depth = 0.0
-            normal_force = 0.0
-            origin = d.xpos[body]
-            for i in range(d.ncon):
-                con = d.contact[i]
-                g1, g2 = int(con.geom[0]), int(con.geom[1])
-                if {g1, g2} != {wall, ball}:
-                    continue
-                mujoco.mj_contactForce(m, d, i, f6)
-                frame = con.frame.reshape(3, 3)  # rows: normal (geom1 → geom2), tangents
-                f = frame.T @ f6[:3]  # world force on geom2
-                tq = frame.T @ f6[3:]
-                if g1 == ball:  # the ball is geom1: it feels the opposite
-                    f, tq = -f, -tq
-                w[:3] += f
-                w[3:] += np.cross(con.pos - origin, f) + tq
-                normal_force += float(f6[0])
-                depth = max(depth, -float(con.dist))
-            return w, {"contact_force": normal_force, "penetration": depth}
-
-        return sense
-
-
 # --------------------------------------------------------------------------- the specs
 
 
 def scene_specs(spec_cls: type) -> list[Any]:
     """The interaction scenes as robot-catalog entries (``spec_cls`` is robots.RobotSpec)."""
+    from scenes.wall import Wall  # (scenes.wall builds on this module)
+
     return [
         spec_cls(
             name="two_mass",
