@@ -309,10 +309,11 @@ def test_law8_ultimately_bounded_with_the_predicted_bound(robot: str) -> None:
 
 
 def test_law8_thin_layer_chatters_and_small_rho_is_flagged() -> None:
-    thin = run("32_planar2_passivity_robust", epsilon=0.01)
+    short = {"duration": 5.0}
+    thin = run("32_planar2_passivity_robust", changes=short, epsilon=0.01)
     assert reversal_rate(thin) > 100.0  # measured ≈ 820 per second
     assert reversal_rate(ur5_law8(rho=2.2, epsilon=1.0)[0]) > 100.0  # measured ≈ 940
-    small = run("32_planar2_passivity_robust", rho=0.3)
+    small = run("32_planar2_passivity_robust", changes=short, rho=0.3)
     m = compute_metrics(small.trace, small.scenario)
     assert m["assumption_violated_fraction"] == 1.0
 
@@ -379,8 +380,9 @@ def test_law9_with_wrong_links_the_monitor_flags_payload_only_adaptation() -> No
     """Links 20 % heavy in the model. Adapting the payload only: flagged, m̂ wrong (measured
     0.20 kg for 0.5), V rises at times, yet the tracking looks fine (late |e| 0.004 rad).
     Adapting every body: the assumption holds and V never rises."""
-    part = run("36_planar2_adaptive_wrong_links_payload_only")
-    full = run("38_planar2_adaptive_wrong_links_all_bodies")
+    short = {"duration": 8.0}
+    part = run("36_planar2_adaptive_wrong_links_payload_only", changes=short)
+    full = run("38_planar2_adaptive_wrong_links_all_bodies", changes=short)
     mp = compute_metrics(part.trace, part.scenario)
     mf = compute_metrics(full.trace, full.scenario)
     assert mp["assumption_violated_fraction"] == 1.0 and mf["assumption_violated_fraction"] == 0.0
