@@ -55,16 +55,17 @@ class ForceFeedback(Controller):
         F_a = K(r − x1) − B ẋ1 + K_f F_e,    r = q_d[0],
 
     with F_e the force the environment applies to the end mass along x (``State.force[0]``,
-    the scene's force sensor). K_f > 0 makes the actuator give way to a push (the robot feels
-    lighter and softer to whatever touches it), which is why force feedback is used.
+    the scene's force sensor). K_f > 0 makes the actuator give way to a push: a steady push F
+    at the end mass moves it by F(1/k + (1 + K_f)/K), so the robot feels softer to whatever
+    touches it, which is why force feedback is used.
 
-    In isolation F_e = 0 and the loop is PD on a passive chain: stable for any K, B ≥ 0.
+    In isolation F_e = 0 and the loop is PD on a passive chain: stable for any K > 0, B ≥ 0.
     Coupled to a spring k_e, F_e = −k_e x2 enters the actuator through the chain's spring,
     *not* where it was measured: sensor and actuator are not co-located. With the text's
     numbers (m1 = m2 = 10 kg, b1 = b2 = b3 = 1 N·s/m, k = 100 N/m, K = 10, B = 1, K_f = 10,
     k_e = 100 N/m) the coupled poles include 2.87 ± 5.02j: the robot that was stable alone
-    is unstable on a spring. (The text prints 2.78 for the real part, its digits swapped:
-    tests/test_interaction.py finds 2.8727 both by hand and from the MuJoCo scene.) The port
+    is unstable on a spring. (The text prints 2.78 for the real part, most likely two digits
+    swapped: tests/test_interaction.py finds 2.8727 by hand and from the MuJoCo scene.) The port
     view explains it: without force feedback the driving-point impedance at the end mass
     keeps its phase within ±90° (passive, stable against any passive environment); with
     K_f = 10 the phase leaves that band (controllers/ports.py, :func:`two_mass`).

@@ -154,7 +154,7 @@ def test_pd_port_is_passive_force_feedback_port_is_not() -> None:
 
 def test_passive_ports_coupled_to_passive_environments_are_never_unstable() -> None:
     stiffnesses = np.logspace(-2, 6, 120)
-    for K, B in ((1.0, 0.1), (10.0, 1.0), (100.0, 10.0)):
+    for K, B in ((1.0, 0.1), (10.0, 0.0), (10.0, 1.0), (100.0, 10.0)):
         port = two_mass(K=K, B=B)
         assert port.is_passive(W)
         for k_e in stiffnesses:
@@ -210,6 +210,14 @@ def test_force_feedback_law() -> None:
     assert ctrl.signals() == {"F_e": -4.0, "P_force_feedback": 3.0 * -4.0 * 0.5}
     with pytest.raises(ControllerError, match="no force sensor; pick an interaction scene"):
         ctrl.torque(State(0.0, np.zeros(2), np.zeros(2), np.zeros(2)), Reference(np.zeros(2)))
+
+
+@pytest.mark.parametrize("K_f", [0.0, 1.0, 10.0])
+def test_force_feedback_makes_the_robot_softer(K_f: float) -> None:
+    """Static compliance at the end mass: x2/F = 1/k + (1 + K_f)/K (the port at ω → 0)."""
+    port = two_mass(**TEXT_GAINS, K_f=K_f)
+    assert port.c @ np.linalg.solve(port.K, port.b) == pytest.approx(1 / 100 + (1 + K_f) / 10)
+    assert two_mass(K=10.0, B=0.0, K_f=K_f).is_stable()  # alone: stable for any K > 0, B ≥ 0
 
 
 def test_energy_balance_names_the_power_force_feedback_injects() -> None:

@@ -73,6 +73,32 @@ def test_free_space_setpoint_converges_and_V_decreases() -> None:
     assert np.all(tr.signals["contact_force"] == 0.0)  # it never touched the wall
 
 
+def test_lyapunov_bound_is_the_exact_vdot_on_a_moving_pose_with_a_wrong_payload() -> None:
+    """A joint sinusoid moves X_d, R_d and ω_d; a 1 kg payload the law ignores makes ĝ ≠ g.
+    The reported bound (every term of V̇ but −q̇ᵀBq̇, here B = 0) is V̇: the numerical V̇
+    differs from it only by the zero-order hold, an O(dt) residue that halves with dt."""
+    errors = []
+    for dt in (0.0005, 0.00025):
+        sc = scenario_from_dict(
+            {
+                "robot": "ur5",
+                "duration": 1.0,
+                "physics": {"dt": dt},
+                "trajectory": {"type": "sinusoid", "amplitude": 0.2, "frequency": 0.7},
+                "payload": {"true": {"mass": 1.0}},
+                "controller": {"name": "cartesian_impedance", "params": {"D_null": 2.0}},
+            }
+        )
+        tr = Simulation(sc).run()
+        assert tr.status == "ok"
+        inner = slice(10, -10)
+        scale = np.abs(tr.Vdot_bound[inner]).max()
+        assert scale > 10.0  # W: the moving terms are not small
+        errors.append(np.abs(tr.Vdot[inner] - tr.Vdot_bound[inner]).max() / scale)
+    assert errors[0] < 0.01  # measured 0.51 %
+    assert errors[1] == pytest.approx(errors[0] / 2, rel=0.1)  # first order in dt
+
+
 def test_linearized_impedance_port_is_passive() -> None:
     """About a free-space rest point, exact ĝ: the tool's port passes ±90° in every direction,
     and the linear model stays stable on springs from 10 N/m to 10⁷ N/m."""
