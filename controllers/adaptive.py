@@ -57,7 +57,7 @@ class AdaptiveID(AdaptiveBase):
 
     name = "adaptive_id"
     title = "Adaptive inverse dynamics"
-    family = "Robust and adaptive"
+    family = "Adaptive"
     summary = "Computed torque whose model θ̂ learns from the tracking error (needs q̈)."
     law = "τ = M̂(θ̂) a_q + Ĉ(θ̂)q̇ + ĝ(θ̂),  θ̂̇ = −Γ⁻¹ φᵀB_eᵀPx,  φ = M̂⁻¹Y(q, q̇, q̈)"
     Params = AdaptiveIDParams

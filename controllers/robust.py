@@ -100,7 +100,7 @@ class RobustID(Controller):
 
     name = "robust_id"
     title = "Robust inverse dynamics (Lyapunov redesign)"
-    family = "Robust and adaptive"
+    family = "Robust"
     summary = "Computed torque plus a term of size ρ that beats any uncertainty ‖η‖ ≤ ρ."
     law = (
         "τ = M̂ a_q + Ĉq̇ + ĝ,  a_q = q̈_d − K_P e − K_D ė + δa,  "

@@ -87,7 +87,7 @@ def test_registered_with_schema_law_guarantee_and_json() -> None:
     for name in OURS:
         d = get_controller_class(name).describe()
         assert d["summary"] and d["law"] and d["guarantee"] and d["params"]
-        assert d["family"] in ("Robust and adaptive", "Passivity-based")
+        assert d["family"] in ("Robust", "Adaptive", "Passivity-based")
         json.loads(json.dumps(d))
 
 
