@@ -11,6 +11,8 @@ needs nothing else from the embedding server.
 
 from __future__ import annotations
 
+import ctypes
+import gc
 import threading
 import time
 import warnings
@@ -24,6 +26,20 @@ from app.lab.view import LabView
 
 # A tab that closes mid-frame: the rest of that frame goes nowhere, which is fine.
 warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
+
+
+def release_memory() -> None:
+    """Collect the closed session's reference cycles and hand freed heap back to the system.
+
+    Each session thread allocates from its own glibc arena; without ``malloc_trim`` the freed
+    memory of a closed tab stays in the process (measured: 10 UR5 tabs, +100 MB, only −6 MB
+    after closing; with the trim the RSS went back below the baseline).
+    """
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: nothing to trim
+        pass
 
 
 class LabServer:
@@ -73,6 +89,8 @@ class LabServer:
             view.closed = True  # no more frames for a closed tab
             view.session.close()
             view.session = None  # type: ignore[assignment]
+            del view
+            release_memory()
 
     def sessions(self) -> list[LabSession]:
         with self._lock:
