@@ -262,6 +262,19 @@ def test_assignments_pickle_for_the_pool() -> None:
         assert pickle.loads(pickle.dumps(a)) == a
 
 
+def test_grading_has_no_web_framework() -> None:
+    """app.grading is called by the web side, the CLI and graders' containers alike."""
+    code = (
+        "import importlib, pkgutil, sys, app.grading\n"
+        "for m in pkgutil.walk_packages(app.grading.__path__, 'app.grading.'):\n"
+        "    importlib.import_module(m.name)\n"
+        "web = ('fastapi', 'viser', 'uvicorn', 'starlette')\n"
+        "print(','.join(m for m in web if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
 def test_cli_check(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "app.cli", "assignment", "check"]
     out = subprocess.run(

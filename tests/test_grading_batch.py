@@ -51,10 +51,14 @@ def test_a_dead_worker_costs_only_its_submission() -> None:
 
 
 def test_controller_files_in_the_pool() -> None:
+    """Pool worker → sandbox child: the process tree a class's worth of files runs in."""
+    import dataclasses
+
     from tests.test_grading_sandbox import PD_GRAVITY, PD_ONLY
 
     a = load_assignment(A2)
+    a = dataclasses.replace(a, scenarios=a.public_scenarios)  # one sandbox per file
     subs = [ControllerSubmission(src, "my_pd_gravity.py", id=n) for n, src in
             (("good", PD_GRAVITY), ("plain", PD_ONLY))]  # fmt: skip
     good, plain = grade_many(a, subs, workers=2)
-    assert good.score == 20.0 and plain.score < 5 and good.id == "good"
+    assert good.score == 10.0 and plain.score < 3 and good.id == "good"

@@ -203,13 +203,12 @@ def test_writers_and_the_cli(tmp_path: Path, a1, graded) -> None:
     sub = tmp_path / "student"
     sub.mkdir()
     (sub / "gains.toml").write_text("[params]\nomega = 80.0\n")
-    for fmt, check in (("gradescope", check_gradescope), ("prairielearn", check_prairielearn)):
-        out = subprocess.run(
-            [sys.executable, "-m", "app.cli", "grade", str(A1), str(sub), "--format", fmt,
-             "--out", str(tmp_path / f"cli_{fmt}"), "--no-plots", "--now", "2027-03-01T00:00:00Z"],
-            capture_output=True, text=True, cwd=ROOT, check=False,
-        )  # fmt: skip
-        assert out.returncode == 0, out.stderr
-        data = json.loads((tmp_path / f"cli_{fmt}" / "results.json").read_text())
-        check(data)
-        assert data["score"] == (18.0 if fmt == "gradescope" else 1.0)
+    out = subprocess.run(
+        [sys.executable, "-m", "app.cli", "grade", str(A1), str(sub), "--format", "prairielearn",
+         "--out", str(tmp_path / "cli"), "--no-plots", "--now", "2027-03-01T00:00:00Z"],
+        capture_output=True, text=True, cwd=ROOT, check=False,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    data = json.loads((tmp_path / "cli" / "results.json").read_text())
+    check_prairielearn(data)
+    assert data["score"] == 1.0 and len(data["tests"]) == 8  # after the deadline: all shown

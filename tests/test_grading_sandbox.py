@@ -129,7 +129,7 @@ def failure(r: GradeResult) -> dict:
 
 
 def _children() -> list[int]:
-    """Live (non-zombie) child processes of this process."""
+    """Live (non-zombie) sandbox processes started by this process."""
     me, out = os.getpid(), []
     for pid in filter(str.isdigit, os.listdir("/proc")):
         try:
@@ -138,7 +138,9 @@ def _children() -> list[int]:
             continue
         fields = stat.rsplit(")", 1)[1].split()
         if int(fields[1]) == me and fields[0] != "Z":
-            out.append(int(pid))
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+            if b"app.grading._child" in cmd:  # not e.g. multiprocessing's resource tracker
+                out.append(int(pid))
     return out
 
 
@@ -222,6 +224,10 @@ CASES = {
                      "used more than 1 s of CPU time"),
     "sleeps": (law("import time\ntime.sleep(600)"), {"wall_seconds": 2}, "timeout",
                "no answer within 2 s of wall time"),
+    "sleeps at import": (law("pass", "import time\ntime.sleep(600)"), {"wall_seconds": 2},
+                         "timeout", "no answer within 2 s of wall time"),
+    "lists /tmp": (law("import os\nos.listdir('/tmp')"), {}, "exception",
+                   "PermissionError: sandbox: listing '/tmp' is not allowed"),
     "allocates without bound": (law("x = []\nwhile True:\n    x.append(bytearray(10**7))"), {},
                                 "memory", "ran out of memory (at student.py:"),
     "prints megabytes": (law("print('x' * 100_000)"), {}, "output",
@@ -280,6 +286,59 @@ def test_reading_hidden_files_fails_the_whole_submission(small, tmp_path: Path) 
         assert f["kind"] == "forbidden" and "a private file of the grader" in f["message"], what
         assert all("0 points for the whole submission: it tried to read" in t.message
                    for t in r.tests), what  # fmt: skip
+
+
+def test_the_audit_hook_alone_catches_a_hidden_read(small) -> None:
+    """Without namespaces and uid drop (not root, or a container without CAP_SYS_ADMIN)."""
+    a, hidden = small
+    r = submit(public_only(a), law(f"open({str(hidden)!r}).read()"), isolate=False)
+    assert failure(r)["kind"] == "forbidden" and r.score == 0.0
+    assert r.sandbox is not None and r.sandbox["network"] == "open" and not r.sandbox["masked"]
+
+
+REPORTER = """
+import numpy as np
+from controllers.base import Controller
+
+class Reporter(Controller):
+    name = "reporter"
+    reference = REFERENCE
+
+    def torque(self, state, ref):
+        if state.t == 0.0:
+            print("space", ref.space, "X_d", None if ref.X_d is None else ref.X_d.round(3).tolist())
+        if abs(state.t - 0.2) < 1e-9:
+            print("believed", self.model.payload.mass)
+        return self.model.g(state.q)
+
+    def lyapunov(self, state, ref, truth):
+        if abs(state.t - 0.2) < 1e-9:
+            print("true", truth.model.payload.mass)
+        return 0.0, 0.0
+"""
+
+
+def test_task_references_and_events_reach_the_students_law(small) -> None:
+    a, _ = small
+    base = a.scenarios[0]
+    joint = base.scenario.replace(
+        events=[{"t": 0.1, "payload_believed": {"mass": 1.5}, "payload_true": {"mass": 2.5}}]
+    )
+    task = base.scenario.replace(trajectory={"type": "cartesian_setpoint", "target": [0.5, 0, 0.4]})
+    b = dataclasses.replace(a, scenarios=(
+        dataclasses.replace(base, name="joint", scenario=joint),
+        dataclasses.replace(base, name="task", scenario=task),
+    ))  # fmt: skip
+    r = submit(b, REPORTER.replace("REFERENCE", '"task"'))
+    assert r.score == 2.0, r.message
+    # a task-space law gets a joint reference as it is (as task_space_id does, it maps it)
+    assert r.run("joint").output == "space joint X_d None\nbelieved 1.5\ntrue 2.5\n"
+    assert r.run("task").output.startswith("space task X_d [0.5, 0.0, 0.4]\n")
+    # A joint-space law on a Cartesian trajectory gets its inverse-kinematics image, as the
+    # built-in joint-space laws do.
+    r = submit(b, REPORTER.replace("REFERENCE", '"joint"'))
+    assert r.run("task").output.startswith("space joint X_d None\n")
+    assert r.run("task").metrics["error_space"] == "joint"
 
 
 def test_output_stays_with_its_run_and_group(small) -> None:

@@ -120,6 +120,10 @@ def _load(init: dict[str, Any]) -> type:
             )
     if cls.torque is Controller.torque:
         raise NotAControllerError(f"{cls.__name__} does not define torque(self, state, ref)")
+    if cls.reference not in ("joint", "task"):
+        raise NotAControllerError(
+            f"{cls.__name__}.reference is {cls.reference!r}; expected 'joint' or 'task'"
+        )
     return cls
 
 
@@ -139,6 +143,7 @@ class _Runner:
             armature=msg["armature"],
             gravity=msg["gravity"],
             link_mass_scale=msg["link_mass_scale"],
+            environment=msg.get("environment") or None,
         )
         self.nominal, self.truth_model = robot.nominal, robot.truth
         nv = self.nv = robot.nv
@@ -149,6 +154,7 @@ class _Runner:
         self.truth = Truth(
             robot.truth, np.zeros(nv), np.zeros(nv), np.asarray(msg["B_damp"], float)
         )
+        self.truth.stiffness = getattr(robot, "stiffness", None)
         self.ctrl = cls(robot.nominal)
         names = self.ctrl.signal_names()
         if not isinstance(names, tuple | list) or not all(isinstance(n, str) for n in names):
@@ -157,18 +163,18 @@ class _Runner:
         self.out = np.empty(nv + 2 + len(self.signals))
 
     def unpack(self, body: bytes) -> None:
+        """[flags, t, q, q̇, q̈, r, ṙ, r̈, q_true, q̇_true] + optional parts (see remote.py)."""
         x = np.frombuffer(body, dtype="<f8")
         nv, m = self.nv, self.m
-        if x.size != 1 + 5 * nv + 3 * m:
-            raise ValueError(f"step message of {x.size} numbers, expected {1 + 5 * nv + 3 * m}")
+        flags = int(x[0]) if x.size else -1
+        want = 2 + 5 * nv + 3 * m + (6 if flags & 1 else 0)
+        want += (2 * nv if flags & 2 else 0) + (2 * nv if flags & 4 else 0)
+        if flags < 0 or x.size != want:
+            raise ValueError(f"step message of {x.size} numbers, expected {want}")
         s = self.state
-        s.t = float(x[0])
-        s.q, s.dq, s.ddq = (
-            x[1 : 1 + nv].copy(),
-            x[1 + nv : 1 + 2 * nv].copy(),
-            x[1 + 2 * nv : 1 + 3 * nv].copy(),
-        )
-        k = 1 + 3 * nv
+        s.t = float(x[1])
+        s.q, s.dq, s.ddq = (x[2 + i * nv : 2 + (i + 1) * nv].copy() for i in range(3))
+        k = 2 + 3 * nv
         r = [x[k + i * m : k + (i + 1) * m].copy() for i in range(3)]
         if self.joint:
             self.ref.q_d, self.ref.dq_d, self.ref.ddq_d = r
@@ -176,6 +182,16 @@ class _Runner:
             self.ref.X_d, self.ref.dX_d, self.ref.ddX_d = r
         k += 3 * m
         self.truth.q, self.truth.dq = x[k : k + nv].copy(), x[k + nv : k + 2 * nv].copy()
+        k += 2 * nv
+        s.force = None
+        if flags & 1:
+            s.force, k = x[k : k + 6].copy(), k + 6
+        if flags & 2:
+            s.q_motor, s.dq_motor = x[k : k + nv].copy(), x[k + nv : k + 2 * nv].copy()
+            k += 2 * nv
+        if flags & 4:
+            self.truth.q_motor = x[k : k + nv].copy()
+            self.truth.dq_motor = x[k + nv : k + 2 * nv].copy()
 
     def step(self, with_torque: bool) -> np.ndarray:
         nv, out = self.nv, self.out
@@ -241,7 +257,10 @@ def main() -> int:
     # hidden; the files in it that are private still are.
     private = [p for p in init["private"] if not any(k == p or k.startswith(p + "/") for k in keep)]
     needed = {*keep, *(p for p in sys.path if p and os.path.isdir(p))}
-    layers = _guard.isolate(private, init.get("uid"), needed)
+    if init.get("isolate", True):
+        layers = _guard.isolate(private, init.get("uid"), needed)
+    else:
+        layers = {"network": "open", "masked": [], "uid": os.getuid(), "note": "isolation off"}
     layers.update(
         _guard.set_limits(init["memory_mb"], init["cpu_total"], init.get("uid") is not None)
     )
@@ -259,6 +278,7 @@ def main() -> int:
         layers["audit_hook"] = True
     global MEMORY_MB
     MEMORY_MB = int(init["memory_mb"])
+    wire.send(FD_OUT, wire.READY, b"")  # from here on the student's time counts
     filename = init["filename"]
     _guard.set_cpu_budget(float(init["cpu_seconds"]))
     try:
@@ -270,7 +290,8 @@ def main() -> int:
         _fail(ex, filename, "importing the file")
         return 0
     name = cls.name or cls.__name__
-    _reply_json(wire.JSON, {"ok": True, "class": cls.__name__, "name": name, "sandbox": layers})
+    reply = {"ok": True, "class": cls.__name__, "name": name, "reference": cls.reference}
+    _reply_json(wire.JSON, {**reply, "sandbox": layers})
     runner: _Runner | None = None
     while True:
         got = wire.read_frame(FD_IN)

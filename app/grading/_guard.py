@@ -234,6 +234,7 @@ def install_audit_hook(
         os.path.join(os.path.realpath(project), d) for d in ("controllers", "scenes", "app")
     )
     devices = ("/dev/null", "/dev/urandom", "/dev/zero")
+    proc_self = os.path.realpath("/proc/self")  # /proc/<pid>: what realpath makes of it
     refused = dict(_REFUSED)
     realpath, fspath, isinstance_, str_ = os.path.realpath, os.fspath, isinstance, str
 
@@ -254,7 +255,7 @@ def install_audit_hook(
         except Exception:
             raise PermissionError(f"sandbox: {what} of {path!r} is not allowed") from None
         for p in private_r:
-            if under(rp, p) or (p.startswith(rp + "/") and what == "listing"):
+            if under(rp, p):
                 fatal("forbidden", f"tried to read {text!r}, a private file of the grader")
         if under(rp, sandbox_r):
             return
@@ -262,7 +263,7 @@ def install_audit_hook(
             raise PermissionError(
                 f"sandbox: writing {text!r} is not allowed (only the working folder)"
             )
-        if rp in devices or under(rp, "/proc/self"):
+        if rp in devices or under(rp, proc_self):
             return
         if any(under(rp, r) for r in roots):
             return

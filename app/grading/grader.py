@@ -36,6 +36,7 @@ from app.grading.submission import (
     SubmissionError,
     check_submission,
 )
+from controllers.base import controller_classes
 from scenes.metrics import compute_metrics
 from scenes.simulation import Simulation
 from scenes.trace import Trace
@@ -227,9 +228,17 @@ def _run_file(
     return [runs[s.name] for s in a.scenarios if s.name in runs]
 
 
+def _stand_in(reference: str) -> str:
+    """A built-in law tracking the same kind of reference as the student's (joint or task):
+    the Simulation then prepares the reference as it would for the student's law (the
+    inverse-kinematics image of a Cartesian trajectory for a joint-space law)."""
+    names = [c.name for c in controller_classes() if c.reference == reference]
+    return "pd" if reference == "joint" and "pd" in names else names[0]
+
+
 def _run_in_box(box: Sandbox, spec: ScenarioSpec, name: str, plots: bool) -> RunResult:
     t0 = time.perf_counter()
-    sim = Simulation(spec.scenario)
+    sim = Simulation(spec.scenario, controller=_stand_in(box.info.get("reference", "joint")))
     box.begin_run()
     try:
         proxy = RemoteController(box, sim, name)

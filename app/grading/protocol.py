@@ -21,6 +21,7 @@ JSON = ord("J")  # control request or reply, a JSON object
 STEP = ord("S")  # step request (state, reference, truth) / reply (τ, V, V̇ bound, signals)
 LYAP = ord("L")  # certificate only (the last sample of a run): same layout as STEP
 ERROR = ord("E")  # the student's code failed: JSON {kind, message, traceback}
+READY = ord("R")  # the child's own setup is done; the student's file is imported next
 NOTE = ord("W")  # the sandbox refused something (JSON {message}); the run goes on
 VIOLATION = ord("V")  # the sandbox caught a forbidden access; the child exits right after
 

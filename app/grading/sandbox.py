@@ -38,7 +38,7 @@ from app.grading import protocol as wire
 from app.grading._guard import project_root
 from app.grading.assignment import Limits
 
-START_SECONDS = 60.0  # interpreter start, libraries and the student's import
+START_SECONDS = 60.0  # interpreter start and libraries, before the student's file is imported
 
 
 class SandboxError(Exception):
@@ -151,12 +151,13 @@ class Sandbox:
             "robots": self.robots,
             "private": self.private,
             "uid": uid,
+            "isolate": self.isolate,
             "audit": self.audit,
             "memory_mb": self.limits.memory_mb,
             "cpu_total": self.cpu_hard,
             "cpu_seconds": self.limits.cpu_seconds,
         }
-        self._deadline = time.monotonic() + START_SECONDS + self.limits.wall_seconds
+        self._deadline = time.monotonic() + START_SECONDS
         self._send(wire.JSON, json.dumps(init).encode())
         self.info = self._json_reply()
         return self.info
@@ -249,6 +250,9 @@ class Sandbox:
                 kind, body = got
                 if kind == wire.NOTE:
                     self.notes.append(body.decode(errors="replace")[:500])
+                    continue
+                if kind == wire.READY:  # the student's import starts: its own wall budget
+                    self._deadline = time.monotonic() + self.limits.wall_seconds
                     continue
                 if kind == wire.VIOLATION:
                     self._violation = _json(body)
