@@ -112,7 +112,7 @@ class LabView:
         return cb
 
     def _build_gui(self) -> None:
-        gui, s = self.gui, self.session
+        gui = self.gui
         gui.configure_theme(
             show_share_button=False,
             control_width="large",
@@ -127,9 +127,11 @@ class LabView:
         self.run_buttons = gui.add_button_group("Run", ("Run", "Pause", "Step", "Reset"))
         self.run_buttons.on_click(self._guard(self._on_run))
         self.speed = gui.add_button_group("Speed", tuple(SPEEDS))
-        self.speed.on_click(self._guard(lambda e: s.set_speed(e.target.value)))
+        self.speed.on_click(self._guard(lambda e: self.session.set_speed(e.target.value)))
         self.push_btn = gui.add_button("Push the arm", hint="a torque impulse on every joint")
-        self.push_btn.on_click(self._guard(lambda e: s.push(self.push_strength.value / 100.0)))
+        self.push_btn.on_click(
+            self._guard(lambda e: self.session.push(self.push_strength.value / 100.0))
+        )
         tabs = gui.add_tab_group()
         with tabs.add_tab("Experiment"):
             self.robot_dd = gui.add_dropdown(
@@ -140,7 +142,7 @@ class LabView:
             self.preset_dd.on_update(self._guard(self._on_preset))
             self.ctrl_dd = gui.add_dropdown("Controller", tuple(self.menu))
             self.ctrl_dd.on_update(
-                self._guard(lambda e: s.set_controller("a", self.menu[e.target.value]))
+                self._guard(lambda e: self.session.set_controller("a", self.menu[e.target.value]))
             )
             self.law_md = gui.add_markdown("")
             with gui.add_folder("All laws, by family", expand_by_default=False):
@@ -167,7 +169,7 @@ class LabView:
             self.cmp_box.on_update(self._guard(self._on_compare))
             self.cmp_dd = gui.add_dropdown("Second controller", tuple(self.menu))
             self.cmp_dd.on_update(
-                self._guard(lambda e: s.set_controller("b", self.menu[e.target.value]))
+                self._guard(lambda e: self.session.set_controller("b", self.menu[e.target.value]))
             )
             self.cmp_law = gui.add_markdown("")
             self.cmp_folder = gui.add_folder(None)
@@ -181,7 +183,7 @@ class LabView:
         self.scene.add_grid("/grid", width=6.0, height=6.0, cell_size=0.25, section_size=1.0)
 
     def _build_plant_tab(self) -> None:
-        gui, s = self.gui, self.session
+        gui = self.gui
         gui.add_markdown("**Payload carried by the plant** (true)")
         self.m_true = gui.add_slider(
             "m true [kg]",
@@ -229,7 +231,7 @@ class LabView:
             hint="s — the model's link masses and inertias are s × the true ones",
         )
         self.link_scale.on_update(
-            self._guard(lambda e: s.set_link_mass_scale(float(e.target.value)))
+            self._guard(lambda e: self.session.set_link_mass_scale(float(e.target.value)))
         )
         self.friction = gui.add_slider(
             "plant friction [N·m]",
@@ -239,7 +241,9 @@ class LabView:
             0.0,
             hint="Coulomb friction in every plant joint, N·m (no controller models it)",
         )
-        self.friction.on_update(self._guard(lambda e: s.set_friction(float(e.target.value))))
+        self.friction.on_update(
+            self._guard(lambda e: self.session.set_friction(float(e.target.value)))
+        )
         gui.add_markdown(
             "*Dropping the Coriolis term* is a switch of the laws that offer it (Gains tab)."
         )
@@ -253,11 +257,13 @@ class LabView:
         )
 
     def _build_run_tab(self) -> None:
-        gui, s = self.gui, self.session
+        gui = self.gui
         self.duration = gui.add_number(
             "duration [s]", 10.0, min=0.1, max=600.0, step=0.5, hint="the run stops at this time"
         )
-        self.duration.on_update(self._guard(lambda e: s.set_duration(float(e.target.value))))
+        self.duration.on_update(
+            self._guard(lambda e: self.session.set_duration(float(e.target.value)))
+        )
         self.limit_dd = gui.add_dropdown(
             "torque limits",
             TORQUE_LIMIT_MODES,
@@ -269,7 +275,9 @@ class LabView:
         for w in (self.limit_dd, self.limit_scale):
             w.on_update(
                 self._guard(
-                    lambda e: s.set_limits(self.limit_dd.value, float(self.limit_scale.value))
+                    lambda e: self.session.set_limits(
+                        self.limit_dd.value, float(self.limit_scale.value)
+                    )
                 )
             )
         self.rate_dd = gui.add_dropdown(
@@ -295,7 +303,9 @@ class LabView:
         for w in (self.q_noise, self.dq_noise):
             w.on_update(
                 self._guard(
-                    lambda e: s.set_noise(float(self.q_noise.value), float(self.dq_noise.value))
+                    lambda e: self.session.set_noise(
+                        float(self.q_noise.value), float(self.dq_noise.value)
+                    )
                 )
             )
 
@@ -435,7 +445,7 @@ class LabView:
                 get_controller_class(choice["name"]),
                 s.nv,
                 choice["params"],
-                on_change=lambda n, v, k=slot: s.set_param(k, n, v),
+                on_change=lambda n, v, k=slot: self.session.set_param(k, n, v),
                 on_error=self._err,
                 prefix="B: " if slot == "b" else "",
             )
