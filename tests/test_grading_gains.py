@@ -197,3 +197,28 @@ def test_cli_grade_json_and_exit_codes(tmp_path: Path) -> None:
         capture_output=True, text=True, cwd=ROOT, check=False,
     )  # fmt: skip
     assert out.returncode == 2 and "assignment field 'title': got 3" in out.stderr
+
+
+def test_submit_from_the_lab_and_the_public_page(a1) -> None:
+    from app.grading import submission_from_lab
+
+    lab = {"gain_form": "omega_zeta", "omega": 80.0, "zeta": 1.0, "K_P": 100.0, "K_D": 20.0,
+           "drop_coriolis": False}  # fmt: skip
+    sub = submission_from_lab(a1, "computed_torque", lab, id="alice")
+    assert sub.params == {"omega": 80.0, "zeta": 1.0} and sub.id == "alice"
+    assert grade(a1, sub, plots=False).score == 18.0
+    page = a1.public_dict(a1.deadline - timedelta(days=1))
+    json.dumps(page)
+    assert [s["name"] for s in page["public_scenarios"]] == ["swing"]
+    assert page["hidden_scenarios"] == 1 and page["hidden_titles"] == [
+        "Faster swing, 3 kg unknown payload"
+    ]
+    from scenes.scenario import scenario_to_dict
+
+    hidden = scenario_to_dict(a1.scenario("heavy").scenario)
+    assert json.dumps(hidden["trajectory"]) not in json.dumps(page)  # no hidden contents
+    assert (
+        page["criteria"][0]["scenarios"] == ["swing"]
+        and page["criteria"][0]["hidden_scenarios"] == 1
+    )
+    assert page["settable"] == ["omega", "zeta"] and page["max_score"] == 18.0

@@ -426,3 +426,47 @@ def test_os_layers_hold_without_the_audit_hook(small, tmp_path: Path) -> None:
 
 def test_limits_are_data(small) -> None:
     assert small[0].limits == Limits(5.0, 30.0, 200, 4, 64)
+
+
+def test_the_child_dies_with_the_grader(tmp_path: Path) -> None:
+    """A grader process that is killed (a server crash) does not leave students' code running."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "grader.py"
+    script.write_text(
+        textwrap.dedent(f"""
+        import sys
+        from app.grading.assignment import Limits
+        from app.grading.sandbox import Sandbox
+        box = Sandbox({law("pass", "import time")!r}, "s.py", limits=Limits(), robots=["planar2"],
+                      runs=1)
+        box.start()
+        print(box.pid, flush=True)
+        import time
+        time.sleep(60)
+    """)
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], cwd=ROOT, stdout=subprocess.PIPE, text=True
+    )
+    child = int(proc.stdout.readline())
+    assert Path(f"/proc/{child}").exists()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    for _ in range(100):
+        stat = Path(f"/proc/{child}/stat")
+        if not stat.exists() or stat.read_text().rsplit(")", 1)[1].split()[0] == "Z":
+            break
+        time.sleep(0.05)
+    else:
+        raise AssertionError(f"the sandbox process {child} outlived its grader")
+
+
+def test_safe_file_names() -> None:
+    names = {"my_pd.py": "my_pd.py", "../../etc/evil.py": "evil.py", "My PD (2).py": "My_PD__2_.py",
+             "2fast.py": "_2fast.py", ".py": "controller.py"}  # fmt: skip
+    for given, safe in names.items():
+        assert ControllerSubmission("x", given).safe_filename == safe

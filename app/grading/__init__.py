@@ -34,6 +34,7 @@ _WHERE = {
     "SubmissionError": "submission",
     "check_submission": "submission",
     "load_submission": "submission",
+    "submission_from_lab": "submission",
     "write_results": "formats",
 }
 __all__ = list(_WHERE)  # noqa: PLE0605

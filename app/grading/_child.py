@@ -261,6 +261,7 @@ def main() -> int:
         layers = _guard.isolate(private, init.get("uid"), needed)
     else:
         layers = {"network": "open", "masked": [], "uid": os.getuid(), "note": "isolation off"}
+    _guard.die_with_parent(init["parent"])
     layers.update(
         _guard.set_limits(init["memory_mb"], init["cpu_total"], init.get("uid") is not None)
     )

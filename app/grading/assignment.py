@@ -154,6 +154,49 @@ class Assignment:
         sub = self.submission
         return import_forbidden(module, sub.forbidden_imports, sub.allowed_imports)
 
+    def public_dict(self, now: datetime | None = None) -> dict[str, Any]:
+        """What the assignment page may show a student: never a hidden scenario's contents
+        (only how many there are, and their titles when their scores are shown now)."""
+        vis = self.visibility(now)
+        shown = vis.hidden != "none"
+        return {
+            "id": self.id,
+            "title": self.title,
+            "statement": self.statement,
+            "deadline": self.deadline.isoformat() if self.deadline else None,
+            "past_deadline": self.past_deadline(now),
+            "accept_late": self.accept_late,
+            "max_attempts": self.max_attempts,
+            "kind": self.submission.kind,
+            "allowed_controllers": list(self.allowed_controllers),
+            "settable": list(self.submission.settable) if self.submission.settable else None,
+            "fixed": dict(self.submission.fixed),
+            "filename": self.submission.filename,
+            "public_scenarios": [
+                {"name": s.name, "title": s.title, "scenario": scenario_to_dict(s.scenario)}
+                for s in self.public_scenarios
+            ],
+            "hidden_scenarios": len(self.hidden_scenarios),
+            "hidden_titles": [s.title for s in self.hidden_scenarios] if shown else [],
+            "criteria": [
+                {
+                    "name": c.name,
+                    "description": c.description,
+                    "points": c.points,
+                    "threshold": c.threshold_text(),
+                    "scenarios": [
+                        s for s in (c.scenarios or self.scenario_names) if self.scenario(s).public
+                    ],
+                    "hidden_scenarios": sum(
+                        not self.scenario(s).public for s in (c.scenarios or self.scenario_names)
+                    ),
+                }
+                for c in self.criteria
+            ],
+            "max_score": self.max_score,
+            "visibility": {"public": vis.public, "hidden": vis.hidden},
+        }
+
     def private_paths(self) -> tuple[Path, ...]:
         """What a student's code must not read: this file, its hidden scenario files and the
         folders holding them (the sandbox leaves out a folder that holds its own code)."""

@@ -182,7 +182,7 @@ def _run_file(
                 if box is None or not box.alive:
                     box = Sandbox(
                         sub.source,
-                        sub.filename,
+                        sub.safe_filename,
                         limits=a.limits,
                         robots={s.scenario.robot for s in group},
                         runs=len(group) - i,

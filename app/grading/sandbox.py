@@ -152,6 +152,7 @@ class Sandbox:
             "private": self.private,
             "uid": uid,
             "isolate": self.isolate,
+            "parent": os.getpid(),
             "audit": self.audit,
             "memory_mb": self.limits.memory_mb,
             "cpu_total": self.cpu_hard,

@@ -15,6 +15,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -31,6 +32,7 @@ __all__ = [
     "SubmissionError",
     "check_submission",
     "load_submission",
+    "submission_from_lab",
 ]
 
 MAX_SOURCE_BYTES = 256 * 1024
@@ -59,6 +61,13 @@ class ControllerSubmission:
     id: str = ""
 
     kind = "controller"
+
+    @property
+    def safe_filename(self) -> str:
+        """The file name the sandbox uses: a plain module name (no folders, no odd signs)."""
+        name = Path(self.filename).name
+        stem = re.sub(r"\W", "_", name.removesuffix(".py")) or "controller"
+        return (stem if stem[0].isalpha() or stem[0] == "_" else f"_{stem}") + ".py"
 
     @property
     def sha256(self) -> str:
@@ -125,6 +134,20 @@ def load_submission(path: str | Path, *, filename: str | None = None, id: str = 
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as ex:
         raise SubmissionError(f"{p.name} is not valid {p.suffix[1:].upper()}: {ex}") from None
     return gains_from_dict(data, id=ident)
+
+
+def submission_from_lab(
+    a: Assignment, controller: str, params: Mapping[str, Any], *, id: str = ""
+) -> GainsSubmission:
+    """The lab's "submit to assignment": the lab holds every parameter of its controller;
+    keep those the student may set here (the assignment's fixed values apply anyway)."""
+    settable = a.submission.settable
+    keep = {
+        k: v
+        for k, v in params.items()
+        if k not in a.submission.fixed and (settable is None or k in settable)
+    }
+    return GainsSubmission(params=keep, controller=controller, id=id)
 
 
 # --------------------------------------------------------------------------- checking
