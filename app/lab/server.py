@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import signal
 import threading
 import time
 import warnings
@@ -112,9 +113,12 @@ def serve(host: str = "127.0.0.1", port: int = 8000, workers: int | None = None)
         )
     lab = LabServer(host, port)
     print(f"motionlab lab: open {lab.url}/ in a browser (Ctrl-C to stop)", flush=True)
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())  # a service manager's stop
     try:
-        while True:
-            time.sleep(3600)
+        while not stop.wait(1.0):
+            pass
     except KeyboardInterrupt:
         pass
     finally:
