@@ -15,7 +15,6 @@ import ctypes
 import gc
 import signal
 import threading
-import time
 import warnings
 from typing import Any
 
