@@ -80,6 +80,10 @@ class State:
     # (6,) the measured wrench the environment applies at the end-effector frame, world axes,
     # moment about the frame origin [F (N); M (N·m)]; None when the scene has no force sensor
     force: np.ndarray | None = None
+    # flexible-joint arms (law 14): q, dq above are the link angles; these are the motor angles
+    # (reflected through the gear) and their velocities, (nv,); None on a rigid arm
+    q_motor: np.ndarray | None = None
+    dq_motor: np.ndarray | None = None
 
 
 @dataclass(slots=True)
@@ -106,6 +110,11 @@ class Truth:
     q: np.ndarray  # (nv,) true (noise-free) joint positions
     dq: np.ndarray  # (nv,) true joint velocities
     B_damp: np.ndarray  # (nv,) viscous joint damping of the plant
+    # flexible-joint arms only (law 14): true motor angles and velocities, and the joint
+    # springs' stiffness K (N·m/rad, (nv,)); model.armature is then the rotor inertia J
+    q_motor: np.ndarray | None = None
+    dq_motor: np.ndarray | None = None
+    stiffness: np.ndarray | None = None
 
 
 # --------------------------------------------------------------------------- parameter schema
