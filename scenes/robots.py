@@ -36,6 +36,7 @@ from scenes import interaction
 __all__ = [
     "INTEGRATORS",
     "ROBOTS",
+    "FLEXIBLE",
     "SCENES",
     "BuildError",
     "Robot",
@@ -43,6 +44,7 @@ __all__ = [
     "UnknownIntegratorError",
     "UnknownRobotError",
     "build_robot",
+    "flexible_names",
     "get_robot_spec",
     "robot_names",
     "scene_names",
@@ -91,6 +93,9 @@ class RobotSpec:
     floor_z: float = 0.0  # m, height of the floor plane (below the reach of hanging arms)
     # an interaction scene (scenes/interaction.py: springs, walls, the force sensor); None: an arm
     interaction: Any = None
+    # a flexible-joint arm (law 14): (spring stiffness K in N·m/rad, rotor inertia J in kg m²),
+    # the same for every joint; None: rigid joints
+    flexible: tuple[float, float] | None = None
 
 
 ROBOTS: dict[str, RobotSpec] = {
@@ -153,6 +158,32 @@ ROBOTS: dict[str, RobotSpec] = {
 SCENES: dict[str, RobotSpec] = {s.name: s for s in interaction.scene_specs(RobotSpec)}
 
 
+# Flexible-joint arms (control-laws.md law 14): each joint is a motor hinge (rotor inertia J,
+# driven by the actuator) and, on the same axis, a link hinge with a spring K. The plant has
+# 2 nv dofs, the controller sees nv link angles and nv motor angles (State.q, State.q_motor).
+# Kept apart from ROBOTS, whose rigid-body properties tests/test_robots.py certifies.
+FLEXIBLE: dict[str, RobotSpec] = {
+    spec.name: spec
+    for spec in (
+        RobotSpec(
+            name="planar2_flexible",
+            title="Planar two-link arm, flexible joints",
+            description="planar2 with a spring (100 N·m/rad) between each motor and its link.",
+            urdf="assets/planar2.urdf",
+            ee_frame="ee",
+            q_home=(0.3, 0.6),
+            floor_z=-2.2,
+            flexible=(100.0, 0.1),
+        ),
+    )
+}
+
+
+def flexible_names() -> list[str]:
+    """The flexible-joint arms' names (they work wherever a robot name does)."""
+    return list(FLEXIBLE)
+
+
 def robot_names() -> list[str]:
     """The catalog's robot names, in catalog order."""
     return list(ROBOTS)
@@ -164,13 +195,16 @@ def scene_names() -> list[str]:
 
 
 def get_robot_spec(name: str) -> RobotSpec:
-    """The catalog entry ``name`` (an arm or an interaction scene); the error lists both."""
+    """The catalog entry ``name`` (an arm, an interaction scene or a flexible-joint arm)."""
     try:
-        return ROBOTS[name] if name in ROBOTS else SCENES[name]
+        for table in (ROBOTS, SCENES):
+            if name in table:
+                return table[name]
+        return FLEXIBLE[name]
     except (KeyError, TypeError):
         raise UnknownRobotError(
             f"unknown robot {name!r}; the catalog has: {', '.join(ROBOTS)}; "
-            f"interaction scenes: {', '.join(SCENES)}"
+            f"interaction scenes: {', '.join(SCENES)}; flexible joints: {', '.join(FLEXIBLE)}"
         ) from None
 
 
@@ -237,6 +271,7 @@ class _Base:
     dof_of_joint: tuple[int, ...]  # MuJoCo dof address of each Pinocchio joint
     payload_body: int
     effort_limit: np.ndarray
+    motor_dofs: tuple[int, ...] = ()  # flexible joints: MuJoCo dof of each joint's motor hinge
 
 
 @functools.cache
@@ -270,10 +305,26 @@ def _base(name: str) -> _Base:
         joint.damping = np.zeros(3)  # MuJoCo 4: [linear, quadratic, cubic] coefficients
     for geom in mj_spec.geoms:
         geom.contype = geom.conaffinity = 0
+    motor_of = {j: j for j in joint_names}  # the joint each actuator drives
+    if spec.flexible is not None:  # a motor hinge on the link hinge's axis; the link one springs
+        stiffness, rotor = spec.flexible
+        for joint_name in joint_names:
+            link = mj_spec.joint(joint_name)
+            link.stiffness = np.array([stiffness, 0.0, 0.0])  # MuJoCo 4: linear coefficient
+            motor_of[joint_name] = f"{joint_name}_motor"
+            link.parent.add_joint(
+                name=motor_of[joint_name],
+                type=mujoco.mjtJoint.mjJNT_HINGE,
+                axis=link.axis,
+                pos=link.pos,
+                armature=rotor,  # set again by build_robot; here it keeps M regular
+                limited=mujoco.mjtLimited.mjLIMITED_FALSE,
+                actfrclimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+            )
     for joint_name in joint_names:
         mj_spec.add_actuator(
             name=joint_name,
-            target=joint_name,
+            target=motor_of[joint_name],
             trntype=mujoco.mjtTrn.mjTRN_JOINT,
             ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
             forcelimited=mujoco.mjtLimited.mjLIMITED_FALSE,
@@ -303,6 +354,8 @@ def _base(name: str) -> _Base:
     # inertial frame coincides with the body frame.
     mj_model.body_sameframe[payload_body] = 0
 
+    if spec.flexible is not None:
+        return _flexible_base(name, urdf, model, mj_model, joint_names, payload.id, effort)
     dof_of_joint = []
     for i, joint_name in enumerate(joint_names, start=1):
         jid = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, joint_name)
@@ -316,6 +369,34 @@ def _base(name: str) -> _Base:
     if mj_model.nv != model.nv or mj_model.nu != model.nv:
         raise BuildError(f"{name}: MuJoCo has nv={mj_model.nv}, Pinocchio nv={model.nv}")
     return _Base(urdf, model, mj_model, joint_names, tuple(dof_of_joint), payload_body, effort)
+
+
+def _flexible_base(
+    name: str,
+    urdf: str,
+    model: pin.Model,
+    mj_model: mujoco.MjModel,
+    joint_names: tuple[str, ...],
+    payload_body: int,
+    effort: np.ndarray,
+) -> _Base:
+    """The dof map of a flexible-joint plant: per joint a link (spring) and a motor hinge."""
+    links: list[int] = []
+    motors: list[int] = []
+    for joint_name in joint_names:
+        for jname, out in ((joint_name, links), (f"{joint_name}_motor", motors)):
+            jid = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, jname)
+            if jid < 0:
+                raise BuildError(f"{name}: joint {jname!r} is missing from the MuJoCo model")
+            out.append(int(mj_model.jnt_dofadr[jid]))
+    if mj_model.nv != 2 * model.nv or mj_model.nu != model.nv:
+        raise BuildError(
+            f"{name}: a flexible arm needs 2 MuJoCo dofs and 1 motor per joint, found "
+            f"nv={mj_model.nv}, nu={mj_model.nu} for {model.nv} joints"
+        )
+    return _Base(
+        urdf, model, mj_model, joint_names, tuple(links), payload_body, effort, tuple(motors)
+    )
 
 
 # --- the robot -------------------------------------------------------------------------
@@ -346,6 +427,33 @@ class Robot:
     # scenes/interaction.py): sense(d) -> (wrench on the ee (6,), scene signals)
     environment: interaction.Environment | None = None
     sense: interaction.Sensor | None = None
+    # flexible-joint arms only: MuJoCo dofs of the link (spring) and motor hinges, and K (nv,)
+    link_dofs: tuple[int, ...] = ()
+    motor_dofs: tuple[int, ...] = ()
+    stiffness: np.ndarray | None = None
+
+    @property
+    def flexible(self) -> bool:
+        return bool(self.motor_dofs)
+
+    def joint_state(
+        self, qpos: np.ndarray, qvel: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Flexible arm: (q, q̇) of the links and (q_motor, q̇_motor) from the plant's state.
+
+        The link hinge turns relative to the motor hinge: link angle = motor + spring angle.
+        """
+        m, k = list(self.motor_dofs), list(self.link_dofs)
+        q_m, dq_m = qpos[m], qvel[m]
+        return q_m + qpos[k], dq_m + qvel[k], q_m, dq_m
+
+    def plant_state(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flexible arm: the plant's (qpos, qvel) with links at (q, q̇) and the springs relaxed."""
+        nq = self.mj_model.nq
+        qpos, qvel = np.zeros(nq), np.zeros(nq)
+        qpos[list(self.motor_dofs)] = q
+        qvel[list(self.motor_dofs)] = dq
+        return qpos, qvel
 
     def set_environment(self, **values: float) -> None:
         """Change the environment now (e.g. ``stiffness=100.0``); keeps the other fields."""
@@ -428,6 +536,9 @@ def build_robot(
 
     mj_model = copy.copy(base.mj_model)
     dofs = list(base.dof_of_joint)
+    if spec.flexible is not None:  # the rotor inertia, damping and friction sit on the motors
+        dofs = list(base.motor_dofs)
+        armature_v = armature_v + spec.flexible[1]
     mj_model.dof_armature[dofs] = armature_v
     mj_model.dof_damping[dofs] = damping_v
     mj_model.dof_frictionloss[dofs] = friction_v
@@ -454,6 +565,9 @@ def build_robot(
         damping=damping_v,
         friction=friction_v,
     )
+    if spec.flexible is not None:
+        robot.link_dofs, robot.motor_dofs = base.dof_of_joint, base.motor_dofs
+        robot.stiffness = np.full(nv, spec.flexible[0])
     robot.set_plant_payload(payload_true)
     scene = spec.interaction
     if scene is not None:

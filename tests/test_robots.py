@@ -77,7 +77,7 @@ def test_unknown_robot_lists_the_names() -> None:
         get_robot_spec("ur55")
     assert str(info.value) == (
         "unknown robot 'ur55'; the catalog has: planar2, pendulum, double_pendulum, ur5, panda; "
-        "interaction scenes: two_mass, ur5_wall"
+        "interaction scenes: two_mass, ur5_wall; flexible joints: planar2_flexible"
     )
     with pytest.raises(UnknownRobotError, match="the catalog has: planar2"):
         build_robot("nope")
