@@ -101,8 +101,13 @@ class Simulation:
         """Back to t = 0: initial state, controller state, events, noise seed, empty trace."""
         sc, m, d, nv = self.scenario, self.m, self.d, self.nv
         mujoco.mj_resetData(m, d)
-        d.qpos[:] = sc.q0 if sc.q0 is not None else self.robot.q_home
-        d.qvel[:] = sc.dq0 if sc.dq0 is not None else 0.0
+        q0 = np.array(sc.q0 if sc.q0 is not None else self.robot.q_home, dtype=float)
+        dq0 = np.array(sc.dq0 if sc.dq0 is not None else np.zeros(nv), dtype=float)
+        self._flex = self.robot.flexible  # flexible joints: the plant has a motor dof per joint
+        if self._flex:  # links at q0, springs relaxed (motor angles = link angles)
+            q0, dq0 = self.robot.plant_state(q0, dq0)
+        d.qpos[:] = q0
+        d.qvel[:] = dq0
         mujoco.mj_forward(m, d)
         self.rng = np.random.default_rng(sc.seed)
         self.controller.reset()
@@ -118,6 +123,7 @@ class Simulation:
         self._shape = (nv,)
         self._sense = self.robot.sense  # interaction scenes: the force sensor, else None
         self._truth = Truth(self.robot.truth, d.qpos.copy(), d.qvel.copy(), self.B_damp)
+        self._truth.stiffness = self.robot.stiffness
         self.status = OK
         self.message = ""
         self.k = 0
@@ -220,6 +226,8 @@ class Simulation:
             self._apply_events(t)
         # measurement
         q, dq = d.qpos.copy(), d.qvel.copy()
+        if self._flex:  # q, q̇: the link angles; the motor angles go to the state below
+            q, dq, q_mot, dq_mot = self.robot.joint_state(q, dq)
         if self._noisy:
             noise = self.scenario.noise
             qm = q + self.rng.normal(0.0, noise.q_std, nv) if noise.q_std > 0 else q
@@ -227,6 +235,8 @@ class Simulation:
             state = State(t, qm, dqm, d.qacc.copy())
         else:
             state = State(t, q, dq, d.qacc.copy())
+        if self._flex:
+            self._measure_motors(state, q_mot, dq_mot, self._truth)
         sensed = None
         if self._sense is not None:  # the wrench at the end effector, and the scene's signals
             state.force, sensed = self._sense(d)
@@ -287,7 +297,9 @@ class Simulation:
         for _ in range(self.n_sub):
             if disturbed:
                 dist = self._disturbance(float(d.time))
-                d.qfrc_applied[:] = 0.0 if dist is None else dist
+                d.qfrc_applied[:] = 0.0
+                if dist is not None:  # flexible joints: on the link side of each spring
+                    d.qfrc_applied[list(self.robot.link_dofs) if self._flex else slice(None)] = dist
             mujoco.mj_step(m, d)
         self.k += 1
         # divergence: a cheap screen (NaN fails every comparison), the details only on failure
@@ -295,6 +307,19 @@ class Simulation:
         if not float(v @ v) <= self._vmax2 or self._badqacc.number > 0:
             return self._check_divergence()
         return True
+
+    def _measure_motors(
+        self, state: State, q_mot: np.ndarray, dq_mot: np.ndarray, truth: Truth
+    ) -> None:
+        """Flexible joints: the motor angles (with the same sensor noise) and the links' q̈."""
+        d, noise = self.d, self.scenario.noise
+        state.ddq = d.qacc[list(self.robot.link_dofs)] + d.qacc[list(self.robot.motor_dofs)]
+        state.q_motor, state.dq_motor = q_mot, dq_mot
+        if noise.q_std > 0:
+            state.q_motor = q_mot + self.rng.normal(0.0, noise.q_std, self.nv)
+        if noise.dq_std > 0:
+            state.dq_motor = dq_mot + self.rng.normal(0.0, noise.dq_std, self.nv)
+        truth.q_motor, truth.dq_motor = q_mot, dq_mot
 
     def _optimize_torque(self, tau_cmd: np.ndarray, q: np.ndarray) -> np.ndarray | None:
         """The "qp" limits mode (law 11): τ closest to τ_cmd in the Π norm within ±tau_limit.
@@ -355,14 +380,19 @@ class Simulation:
         """Record the state at the end of the last period (no new torque is applied)."""
         d, t = self.d, float(self.d.time)
         q, dq = d.qpos.copy(), d.qvel.copy()
+        if self._flex:
+            q, dq, q_mot, dq_mot = self.robot.joint_state(q, dq)
         ref = self.reference(t)
         state = State(t, q, dq, d.qacc.copy())
+        truth = Truth(self.robot.truth, q, dq, self.B_damp, stiffness=self.robot.stiffness)
+        if self._flex:
+            self._measure_motors(state, q_mot, dq_mot, truth)
         sensed = None
         if self._sense is not None:
             state.force, sensed = self._sense(d)
         ctrl = self.controller
         try:
-            V, bound = ctrl.lyapunov(state, ref, Truth(self.robot.truth, q, dq, self.B_damp))
+            V, bound = ctrl.lyapunov(state, ref, truth)
             signals = ctrl.signals()
             if sensed:
                 signals = {**signals, **sensed}
