@@ -148,7 +148,13 @@ def test_qp_fits_the_control_period() -> None:
 # --------------------------------------------------------------------------- helpers
 
 
-OURS = ("sliding_mode", "inverse_jacobian", "transpose_jacobian", "multiple_model")
+OURS = (
+    "sliding_mode",
+    "inverse_jacobian",
+    "transpose_jacobian",
+    "multiple_model",
+    "flexible_pd",
+)
 NO_CERTIFICATE = ("inverse_jacobian",)
 
 
@@ -437,3 +443,88 @@ def test_multiple_model_drives_with_the_active_model() -> None:
     assert np.array_equal(tau, c.subs[c.active].torque(st_, ref))
     truth = Truth(m, st_.q, st_.dq, np.zeros(2))
     assert c.lyapunov(st_, ref, truth) == c.subs[c.active].lyapunov(st_, ref, truth)
+
+
+# --------------------------------------------------------------------------- law 14
+
+
+def spong_accelerations(robot, q1, dq1, q2, u):
+    """Spong's model: D q̈1 + C q̇1 + g + K(q1 − q2) = 0, J q̈2 − K(q1 − q2) = u."""
+    m, K = robot.truth, robot.stiffness
+    J = m.armature
+    D = m.M(q1) - np.diag(J)
+    ddq1 = np.linalg.solve(D, -m.h(q1, dq1) - K * (q1 - q2))
+    return ddq1, (K * (q1 - q2) + u) / J
+
+
+@pytest.mark.parametrize("gravity", [False, True])
+def test_flexible_plant_is_spongs_model(gravity: bool) -> None:
+    """The MuJoCo plant of planar2_flexible (motor hinge + spring hinge per joint) has the
+    accelerations of the reduced model with D = M − J (Pinocchio) to round-off."""
+    import mujoco
+
+    r = build_robot("planar2_flexible", gravity=gravity)
+    m, d = r.mj_model, mujoco.MjData(r.mj_model)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        d.qpos[:], d.qvel[:] = rng.normal(size=4), rng.normal(size=4)
+        d.ctrl[:] = u = rng.normal(0, 5, 2)
+        mujoco.mj_forward(m, d)
+        q1, dq1, q2, dq2 = r.joint_state(d.qpos, d.qvel)
+        ddq1, ddq2 = spong_accelerations(r, q1, dq1, q2, u)
+        k, mo = list(r.link_dofs), list(r.motor_dofs)
+        assert np.allclose(d.qacc[k] + d.qacc[mo], ddq1, atol=1e-9)
+        assert np.allclose(d.qacc[mo], ddq2, atol=1e-9)
+    assert np.allclose(r.truth.armature, 0.1) and np.allclose(r.stiffness, 100.0)
+    qpos, qvel = r.plant_state(np.array([0.3, 0.6]), np.array([0.1, 0.2]))
+    assert np.allclose(r.joint_state(qpos, qvel)[0], [0.3, 0.6])  # springs relaxed
+    assert np.allclose(r.joint_state(qpos, qvel)[2], [0.3, 0.6])
+
+
+def _flex_truth(r, q1, dq1, q2, dq2) -> Truth:
+    return Truth(r.truth, q1, dq1, np.zeros(2), q_motor=q2, dq_motor=dq2, stiffness=r.stiffness)
+
+
+@pytest.mark.parametrize("gravity", [False, True])
+def test_flexible_pd_bound_is_the_exact_vdot(gravity: bool) -> None:
+    """Motor feedback: V̇ = −q̇2ᵀK_Dq̇2 − q̇1ᵀg (a set-point), by a central difference of V along
+    Spong's model; link feedback reports V with no bound."""
+    r = build_robot("planar2_flexible", gravity=gravity)
+    c = make_controller("flexible_pd", r.nominal, {"K_P": 80.0, "K_D": 15.0})
+    rng = np.random.default_rng(3)
+    q_d = np.array([0.5, -0.2])
+    ref = Reference(q_d=q_d, dq_d=np.zeros(2), ddq_d=np.zeros(2))
+    for _ in range(3):
+        q1, dq1, q2, dq2 = (rng.normal(size=2) for _ in range(4))
+        st_ = State(0.0, q1, dq1, np.zeros(2), q_motor=q2, dq_motor=dq2)
+        u = c.torque(st_, ref)
+        assert np.allclose(u, -80.0 * (q2 - q_d) - 15.0 * dq2)
+        ddq1, ddq2 = spong_accelerations(r, q1, dq1, q2, u)
+        _, bound = c.lyapunov(st_, ref, _flex_truth(r, q1, dq1, q2, dq2))
+        h = 1e-6
+
+        def V(s: float, x=(q1, dq1, ddq1, q2, dq2, ddq2), st_=st_) -> float:
+            a1, v1, w1, a2, v2, w2 = x
+            t1 = _flex_truth(r, a1 + s * v1 + 0.5 * s * s * w1, v1 + s * w1, a2 + s * v2, v2)
+            t1.q_motor, t1.dq_motor = a2 + s * v2 + 0.5 * s * s * w2, v2 + s * w2
+            return c.lyapunov(st_, ref, t1)[0]
+
+        assert bound == pytest.approx((V(h) - V(-h)) / (2 * h), rel=1e-5, abs=1e-6)
+    link = make_controller("flexible_pd", r.nominal, {"feedback": "link"})
+    st_ = State(0.0, q1, dq1, np.zeros(2), q_motor=q2, dq_motor=dq2)
+    assert np.allclose(link.torque(st_, ref), -100.0 * (q1 - q_d) - 20.0 * dq1)
+    V_link, b_link = link.lyapunov(st_, ref, _flex_truth(r, q1, dq1, q2, dq2))
+    assert np.isfinite(V_link) and np.isnan(b_link)
+    sig = link.signals()
+    assert V_link == pytest.approx(
+        sum(sig[k] for k in ("E_link", "E_motor", "E_spring", "E_control"))
+    )
+
+
+def test_flexible_pd_on_a_rigid_arm_says_what_it_needs() -> None:
+    from controllers.base import ControllerError
+
+    c = make_controller("flexible_pd", planar2())
+    st_, ref = state_ref(2, 0)
+    with pytest.raises(ControllerError, match="needs the motor angles .* planar2_flexible"):
+        c.torque(st_, ref)

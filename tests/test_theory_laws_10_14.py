@@ -304,3 +304,87 @@ def test_hysteresis_prevents_chattering_between_models() -> None:
     jumpy = Simulation(sc.replace(controller={"name": "multiple_model", "params": params})).run()
     assert switch_times(calm).size == 2
     assert switch_times(jumpy).size >= 6
+
+
+# --------------------------------------------------------------------------- law 14: flexible
+
+
+def motor_angles(tr: Trace, n: int = 2) -> np.ndarray:
+    return signal_matrix(tr, "q_motor", n)
+
+
+def test_motor_side_pd_brings_links_and_motors_to_the_target() -> None:
+    """Catalog 51 (gravity off): q1 = q2 = q_d in steady state; V only falls, and V(t) − V(0)
+    matches ∫ −q̇2ᵀK_D q̇2 (measured drift 0.3 % of V(0): the zero-order hold)."""
+    from scipy.integrate import cumulative_trapezoid
+
+    sc = load_scenario("51_planar2_flexible_motor_pd")
+    tr = Simulation(sc).run()
+    assert tr.status == "ok", tr.message
+    q_d = np.asarray(sc.trajectory.target)
+    q1, q2 = tr.q[-1], motor_angles(tr)[-1]
+    assert np.abs(q1 - q_d).max() < 2e-4 and np.abs(q2 - q_d).max() < 2e-4
+    assert np.abs(tr.q[0] - q_d).max() > 0.5  # it did move
+    V = tr.V
+    assert np.diff(V).max() <= 1e-5 * V[0]
+    drift = np.abs(V - V[0] - cumulative_trapezoid(tr.Vdot_bound, tr.t, initial=0.0)).max()
+    assert drift < 0.01 * V[0], drift
+    twist = signal_matrix(tr, "twist", 2)
+    assert np.abs(twist).max() > 0.05 and np.abs(twist[-1]).max() < 5e-4  # the springs worked
+
+
+def test_link_side_pd_is_unstable_with_the_growth_rate_of_the_linearization() -> None:
+    """Catalog 52: the gains of 51 fed back from the link angles. Linearized about q_d
+    (g = 0) the loop has an eigenvalue with real part σ = 27.5 1/s, while the motor-side
+    loop's eigenvalues all lie in the left half plane; the simulated error envelope grows at
+    27.2 1/s (measured), and a longer run diverges."""
+    from scipy.ndimage import maximum_filter1d
+
+    sc = load_scenario("52_planar2_flexible_link_pd")
+    sim = Simulation(sc)
+    tr = sim.run()
+    r, p = sim.robot, sc.controller.params
+    q_d = np.asarray(sc.trajectory.target)
+    Kp, Kd, J, K = p["K_P"], p["K_D"], r.truth.armature, r.stiffness
+    Dinv = np.linalg.inv(r.truth.M(q_d) - np.diag(J))
+    Z, I = np.zeros((2, 2)), np.eye(2)
+
+    def loop(link: bool) -> np.ndarray:  # x = [q1, q2, q̇1, q̇2] about (q_d, q_d)
+        motor_rows = (
+            [np.diag((K - Kp) / J), -np.diag(K / J), -np.diag(Kd / J), Z]
+            if link
+            else [np.diag(K / J), -np.diag((K + Kp) / J), Z, -np.diag(Kd / J)]
+        )
+        A = np.block([[Z, Z, I, Z], [Z, Z, Z, I], [-Dinv * K, Dinv * K, Z, Z], motor_rows])
+        return np.linalg.eigvals(A)
+
+    sigma = loop(link=True).real.max()
+    assert sigma > 10.0 and loop(link=False).real.max() < 0.0
+    t, en = tr.t, tr.e_norm
+    period = int(2 * np.pi / np.abs(loop(True).imag).max() / sim.control_dt)
+    env = maximum_filter1d(en, size=period, origin=0)
+    w = (t > 0.1) & (t < t[-1] - 0.06)
+    rate = np.polyfit(t[w], np.log(env[w]), 1)[0]
+    assert rate == pytest.approx(sigma, rel=0.1), (rate, sigma)
+    assert en[-1] > 50 * en[0]
+    longer = Simulation(sc.replace(duration=1.0)).run()
+    assert longer.status == "diverged"
+    motor = Simulation(load_scenario("51_planar2_flexible_motor_pd").replace(duration=1.0)).run()
+    assert motor.status == "ok"
+
+
+def test_motor_side_pd_with_gravity_rests_where_the_springs_carry_the_links() -> None:
+    """Catalog 53: at rest K(q1 − q2) = −g(q1) (the springs hold the links) and
+    K_P(q_d − q2) = g(q1) (the controller's spring holds the springs): both checked at the
+    final state, which is far from q_d (the residual ringing decays through the springs)."""
+    sc = load_scenario("53_planar2_flexible_gravity")
+    sim = Simulation(sc)
+    tr = sim.run()
+    q1, q2 = tr.q[-1], motor_angles(tr)[-1]
+    g = sim.robot.truth.g(q1)
+    K, Kp = sim.robot.stiffness, sc.controller.params["K_P"]
+    q_d = np.asarray(sc.trajectory.target)
+    assert np.abs(q1 - q_d).max() > 0.1
+    # measured residuals at 6 s: 0.021 and 0.007 N·m (the links still ring a little), of 18 N·m
+    assert np.allclose(K * (q1 - q2), -g, atol=0.05)
+    assert np.allclose(Kp * (q_d - q2), g, atol=0.05)
