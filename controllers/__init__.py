@@ -20,6 +20,7 @@ _FAMILIES: tuple[str, ...] = (
     "sliding_mode",
     "cartesian",
     "hybrid",
+    "flexible",
     "interaction",
     "impedance",
 )
