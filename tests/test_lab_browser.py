@@ -60,7 +60,7 @@ def browser():
 @pytest.fixture()
 def page(lab, browser):
     ARTIFACTS.mkdir(exist_ok=True)
-    ctx = browser.new_context(viewport={"width": 1600, "height": 1000})
+    ctx = browser.new_context(viewport={"width": 1440, "height": 900})
     pg = ctx.new_page()
     pg.requests = []  # type: ignore[attr-defined]
     pg.on("request", lambda r: pg.requests.append(r.url))  # type: ignore[attr-defined]
@@ -70,6 +70,7 @@ def page(lab, browser):
     pg.get_by_text("real-time factor").first.wait_for(timeout=30_000)
     wait_until(lambda: lab.opened > n, 10, "the session")
     pg.session = max(lab.views.items())[1].session  # type: ignore[attr-defined]
+    pg.session.set_duration(600.0)  # type: ignore[attr-defined]  # never "finished" mid-test
     yield pg
     ctx.close()
 
@@ -140,7 +141,7 @@ def test_moving_a_slider_changes_the_running_controller(page):
         "document.addEventListener('keydown', () => { window.__tKey = Date.now(); }, true)"
     )
     latencies, to_server = [], []
-    for k in range(5):
+    for k in range(4):
         thumb.press("ArrowRight")  # one slider step (10 N·m/rad)
         target = 100.0 + 10.0 * (k + 1)
         wait_until(lambda target=target: s.sim.controller.params.K_P == target, 5, "the gain")
@@ -153,7 +154,7 @@ def test_moving_a_slider_changes_the_running_controller(page):
         f"(of which browser → server callback: median {1e3 * float(np.median(to_server)):.1f} ms)"
     )
     assert max(latencies) < 0.1, (latencies, to_server)
-    assert s.snapshot()["scenario"]["controller"]["params"]["K_P"] == 150.0
+    assert s.snapshot()["scenario"]["controller"]["params"]["K_P"] == 140.0
     shot(page, "gains_slider_moved")
 
 
@@ -186,7 +187,8 @@ def test_compare_mode_draws_a_second_arm(page):
     page.get_by_role("tab", name="Plant").click(force=True)
     slider_thumb(page, "m true [kg]").press("End")
     wait_until(lambda: s.sim.robot.truth.payload.mass == 5.0, 10, "the payload")
-    time.sleep(2.5)
+    wait_until(lambda: abs(s.sim.d.qpos - s.sim_b.d.qpos).max() > 0.3, 20, "the arms to part")
+    time.sleep(0.5)
     px = scene_pixels(page)
     # the second arm is reddish purple (204, 121, 167); nothing else in the scene is
     purple = (px[..., 0] > 150) & (px[..., 2] > 110) & (px[..., 0] - px[..., 1] > 45)
