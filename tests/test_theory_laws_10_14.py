@@ -388,3 +388,28 @@ def test_motor_side_pd_with_gravity_rests_where_the_springs_carry_the_links() ->
     # measured residuals at 6 s: 0.021 and 0.007 N·m (the links still ring a little), of 18 N·m
     assert np.allclose(K * (q1 - q2), -g, atol=0.05)
     assert np.allclose(Kp * (q_d - q2), g, atol=0.05)
+
+
+# --------------------------------------------------------------------------- the CLI
+
+
+@pytest.mark.parametrize(
+    "scenario,args",
+    [
+        ("49_planar2_sliding_mode", ["--set", "Phi=0.1", "--set", "K=20,10"]),
+        ("48_planar2_multiple_model_pickup", ["--set", "hysteresis=0", "--set", "models=2"]),
+        ("40_planar2_transpose_jacobian", ["--controller", "inverse_jacobian", "--set", "K_P=80"]),
+        ("51_planar2_flexible_motor_pd", ["--set", "feedback=link"]),
+    ],
+)
+def test_motionlab_run_takes_the_laws_by_name_and_parameter(
+    scenario: str, args: list[str], tmp_path
+) -> None:
+    import json
+
+    from app.cli import main
+
+    rc = main(["run", scenario, *args, "--duration", "0.3", "--out", str(tmp_path), "--no-plot"])
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert rc == 0 and m["status"] == "ok", m["message"]
+    assert m["duration"] == pytest.approx(0.3)
