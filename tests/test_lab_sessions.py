@@ -20,7 +20,7 @@ import pytest
 
 from app.cli import main as cli_main
 from app.lab.gui import ParamPanel, hint, label, symbol, trajectory_from_texts
-from app.lab.plots import plot_data, violation_marks, window_indices
+from app.lab.plots import nice, plot_data, violation_marks, window_indices, y_range
 from app.lab.server import LabServer
 from app.lab.session import LabSession, default_scenario_dict
 from app.lab.share import ShareCodeError, code_from_request_path, decode_state, encode_state
@@ -127,23 +127,27 @@ def test_plot_thinning_keeps_every_violation():
     tr = Trace(nv=1, capacity=4000)
     from controllers.base import Reference
 
-    V = np.linspace(1.0, 0.0, 3000)
-    V[[100, 1501, 2999 - 5]] += 0.5  # three jumps the bound forbids
+    V = np.linspace(3.0, 0.0, 3000)  # V̇ = −1 ≤ the bound −0.5: no violation ...
+    V[[100, 1501, 2999 - 5]] += 0.5  # ... but three jumps the bound forbids
     for k in range(3000):
         z = np.zeros(1)
         tr.append(
-            k * 1e-3, z, z, Reference(q_d=z, dq_d=z, ddq_d=z), z, z, z, z, float(V[k]), -1.0, {}
+            k * 1e-3, z, z, Reference(q_d=z, dq_d=z, ddq_d=z), z, z, z, z, float(V[k]), -0.5, {}
         )
     idx = window_indices(tr.t, window=10.0, max_points=100)
     assert idx[-1] == len(tr) - 1 and idx.size <= 100
     marks = violation_marks(tr, idx)
     bad = np.flatnonzero(tr.violations())
-    assert bad.size >= 3
+    assert set(bad) == {99, 1500, 2993}  # the steps into the jumps
     for b in bad:  # each violation is marked at the first shown sample after it
         j = np.searchsorted(idx, b)
         assert np.isfinite(marks[min(j, idx.size - 1)])
     x, series = plot_data("V", {"a": tr}, window=10.0, max_points=100)
     assert x.size == idx.size and series[0].label == "V A"
+    # the plot's range holds every finite value, whatever gaps (NaN) the marks start with
+    lo, hi = y_range(series)
+    assert np.isnan(series[1].values[0]) and lo == 0.0 and hi >= np.nanmax(series[1].values)
+    assert (nice(0.115, up=True), nice(-0.7, up=False), nice(-0.7, up=True)) == (0.2, -1.0, -0.5)
 
 
 # --------------------------------------------------------------------------- sessions

@@ -168,6 +168,38 @@ PLOT_TITLES = {
 }
 
 
+def nice(v: float, up: bool) -> float:
+    """v rounded to a 1-2-5 step: up (≥ v) or down (≤ v)."""
+    if v == 0.0 or not math.isfinite(v):
+        return 0.0
+    a = abs(v)
+    p = 10.0 ** math.floor(math.log10(a))
+    steps = (1.0, 2.0, 5.0, 10.0)
+    away = (v > 0) == up  # round the magnitude up (away from zero) or down
+    m = (
+        min(x for x in steps if x * p >= a * (1 - 1e-12))
+        if away
+        else max(x for x in steps[:-1] if x * p <= a * (1 + 1e-12))
+    )
+    return math.copysign(m * p, v)
+
+
+def y_range(series: list[Series]) -> tuple[float, float]:
+    """A 1-2-5 range holding every finite value. uPlot is given it instead of ranging the data
+    itself: its own ranging fails on a series that starts with NaN (a gap), as the violation
+    marks and a compared law that stopped early do."""
+    vals = [s.values[np.isfinite(s.values)] for s in series]
+    vals = [v for v in vals if v.size]
+    if not vals:
+        return (0.0, 1.0)
+    lo = min(float(v.min()) for v in vals)
+    hi = max(float(v.max()) for v in vals)
+    lo_n, hi_n = (nice(lo, up=False) if lo < 0 else 0.0), nice(hi, up=True) if hi > 0 else 0.0
+    if hi_n <= lo_n:
+        hi_n = lo_n + (abs(lo_n) or 1.0)
+    return (lo_n, hi_n)
+
+
 class RollingPlots:
     """The four live plots of a tab, inside the current viser GUI container."""
 
@@ -194,27 +226,40 @@ class RollingPlots:
         """Show new data; the plot is (re)created when its set of series changes."""
         labels = tuple(s.label for s in series)
         data = (x.astype(np.float64), *[s.values.astype(np.float64) for s in series])
-        if not series:
-            data = (x.astype(np.float64), np.full(x.size, np.nan))
         h = self.handles.get(kind)
+        yr = y_range(series)
+        labels = (*labels, f"{yr[0]:g}..{yr[1]:g}")  # a new range re-creates the plot
+        if not series:  # nothing to show (a law without signals or without V): no plot
+            if h is not None:
+                h.remove()
+                del self.handles[kind]
+                self.layout.pop(kind, None)
+            return
         if h is None or self.layout.get(kind) != labels or self.units.get(kind) != unit:
             if h is not None:
                 h.remove()
             with self.container:
-                self.handles[kind] = self._add(kind, data, series, unit)
+                self.handles[kind] = self._add(kind, data, series, unit, yr)
             self.layout[kind] = labels
             self.units[kind] = unit
         else:
             h.data = data
         self.updates += 1
 
-    def _add(self, kind: str, data: tuple[np.ndarray, ...], series: list[Series], unit: str) -> Any:
-        cfgs = [_series_config(s) for s in series] or [{"label": "(none)", "stroke": "#999"}]
+    def _add(
+        self,
+        kind: str,
+        data: tuple[np.ndarray, ...],
+        series: list[Series],
+        unit: str,
+        yr: tuple[float, float],
+    ) -> Any:
+        cfgs = [_series_config(s) for s in series]
         return self.gui.add_uplot(
             data=data,
             series=({"label": "t [s]"}, *cfgs),
             title=PLOT_TITLES[kind][0],
-            scales={"x": {"time": False}, "y": {"auto": True}},
+            scales={"x": {"time": False}, "y": {"auto": False, "range": list(yr)}},
             axes=self._axes(kind, unit),
             legend={"show": True, "live": True},
             height=self.height,
