@@ -413,3 +413,31 @@ def test_motionlab_run_takes_the_laws_by_name_and_parameter(
     rc = main(["run", scenario, *args, "--duration", "0.3", "--out", str(tmp_path), "--no-plot"])
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["status"] == status and rc == (0 if status == "ok" else 1), m["message"]
+
+
+def test_flexible_plant_runs_with_noise_delay_pushes_and_limits() -> None:
+    """The loop's plumbing for a flexible arm: the motor angles get the same sensor noise,
+    pushes act on the link side of the springs, delay and torque limits work as for a rigid
+    arm."""
+    sc = load_scenario("51_planar2_flexible_motor_pd").replace(
+        duration=0.5,
+        noise={"q_std": 1e-3},
+        control={"rate": 500.0, "delay": 0.004},
+        limits={"torque": "qp", "scale": 0.2},
+        events=[{"t": 0.1, "push": [5.0, 0.0], "push_duration": 0.05}],
+    )
+    sim = Simulation(sc)
+    tr = sim.run()
+    assert tr.status == "ok", tr.message
+    assert np.abs(tr.tau).max() <= 10.0 + 1e-9  # 0.2 × 50 N·m
+    quiet = Simulation(sc.replace(events=[])).run()
+    after = tr.t > 0.15
+    assert np.abs(tr.q[after] - quiet.q[after]).max() > 1e-3  # the push moved the links
+    # the motor angles in the trace are the true ones; the controller saw noisy ones
+    q_mot = motor_angles(tr)
+    assert np.abs(q_mot[0] - np.asarray(sc.q0)).max() < 1e-12
+    base = load_scenario("51_planar2_flexible_motor_pd").replace(duration=0.01)
+    clean = Simulation(base).run()
+    noisy = Simulation(base.replace(noise={"q_std": 1e-3})).run()
+    du = np.abs(noisy.tau_cmd[0] - clean.tau_cmd[0])  # u = −K_P(q2 − q_d) − K_D q̇2 at t = 0
+    assert 1e-3 < du.max() < 100.0 * 5e-3  # K_P × (a few σ)
