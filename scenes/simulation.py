@@ -7,8 +7,10 @@ or a grade sees.
 One control step (period T_c = 1 / control rate, a whole number of physics steps):
 
 1. apply the scenario events that are due (payload changes, pushes) and queued live edits;
-2. measure: q, q̇ (+ Gaussian noise), the plant's last q̈; optionally delayed by whole periods;
-3. reference at t: joint (q_d, q̇_d, q̈_d) or task (X_d, Ẋ_d, Ẍ_d);
+2. measure: q, q̇ (+ Gaussian noise), the plant's last q̈; optionally delayed by whole periods
+   (a flexible-joint arm: q, q̇ are the link angles, state.q_motor/dq_motor the motors');
+3. reference at t: joint (q_d, q̇_d, q̈_d) or task (X_d, Ẋ_d, Ẍ_d); a joint-space law on a task
+   trajectory gets its inverse-kinematics image (scenes/ik.py);
 4. τ_cmd = controller.torque(state, ref); the limits block gives the applied τ (ideal, clipped or
    optimized: the torque QP of controllers/saturation.py);
 5. (V, V̇ bound) = controller.lyapunov(state, ref, truth) with the true plant;
