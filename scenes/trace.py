@@ -169,7 +169,7 @@ class Trace:
             return np.full(V.size, np.nan)
         return np.gradient(V, t, edge_order=2)
 
-    def violations(self, rtol: float = 0.05, floor: float = 1e-6) -> np.ndarray:
+    def violations(self, rtol: float = 0.05, floor: float = 1e-4) -> np.ndarray:
         """Samples where V rose faster than the theorem's bound on V̇ allows.
 
         Checked in integrated form, one control period at a time: the step from sample k to
@@ -177,8 +177,9 @@ class Trace:
         ``rtol`` × (|ΔV| + |∫ bound dt|) (largest within ±5 periods) + ``floor`` × max(1, max V)
         × Δt. The relative slack covers the zero-order hold and the quadrature error when the
         state moves fast within a period (right after a set-point step); the floor, a rate of
-        1e-6 of V's scale per second, hides the zero-order-hold residue that a continuous-time
-        theorem ignores. Samples without a certificate (NaN)
+        1e-4 of V's scale per second, hides the zero-order-hold residue that a continuous-time
+        theorem ignores once V has decayed by several decades (a rise that slow is invisible on
+        the plot; real violations raise V at a good fraction of its scale per second). Samples without a certificate (NaN)
         never count.
         """
         V, bound, t = self.V, self.Vdot_bound, self.t
