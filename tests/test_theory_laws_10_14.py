@@ -59,6 +59,9 @@ def test_torque_optimization_recovers_most_of_the_ideal_step() -> None:
     assert out["none"][1] > 3 * lim  # the ideal run needs far more torque than allowed
     for mode in ("clip", "qp"):
         assert out[mode][1] <= lim + 1e-9
+    # clipping first sends joint 1 the wrong way (catalog 45: down to −0.42 rad, target
+    # +1.5 rad from 0); the optimized run never does
+    assert out["clip"][2].q[:, 0].min() < -0.3 and out["qp"][2].q[:, 0].min() >= -1e-9
     # identity weighting is plain clipping: the same run, bit for bit
     tr_id = Simulation(
         sc.replace(limits={"torque": "qp", "weighting": "identity", "scale": 0.4})
