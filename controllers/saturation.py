@@ -17,8 +17,8 @@ uses Π = M⁻ᵀQM⁻¹ (Q = I): with τ = M a + h and τ0 = M a0 + h,
 
 so the optimizer picks the joint acceleration closest to the one the outer loop asked for,
 among those the motors can produce, and leaves the inner loop untouched. Clipping, in
-contrast, can turn the acceleration of an unsaturated joint the wrong way through the coupling
-in M.
+contrast, can reverse the joint accelerations through the coupling in M (a two-joint case in
+the tests: both joints accelerated the wrong way, while the QP keeps both signs).
 
 Dual. With N = [I; −I] and b = [u_max; −u_min] the limits read Nτ ≤ b. The Lagrangian's
 minimizer over τ is τ = τ0 − Π⁻¹Nᵀλ, and λ solves the dual QP with the single constraint

@@ -96,6 +96,20 @@ def test_coupled_case_differs_from_clipping() -> None:
     assert np.allclose(tau, dual_torque(tau0, Pi_inv, lo, hi)[0], atol=1e-9)
 
 
+def test_clipping_can_reverse_the_acceleration_the_qp_keeps_it() -> None:
+    """M = [[2, 0.9], [0.9, 0.5]], τ0 = (3, 1.2), limits ±1: a0 = M⁻¹τ0 = (2.21, −1.58).
+    Clipping gives a = (−2.11, 5.79), both joints accelerated the wrong way; the QP's
+    a = (1.38, −1.95) keeps both signs."""
+    M = np.array([[2.0, 0.9], [0.9, 0.5]])
+    lo, hi = -np.ones(2), np.ones(2)
+    tau0 = np.array([3.0, 1.2])
+    a0 = np.linalg.solve(M, tau0)
+    a_clip = np.linalg.solve(M, clip_torque(tau0, lo, hi))
+    a_qp = np.linalg.solve(M, optimize_torque(tau0, lo, hi, "inertia", M))
+    assert np.all(np.sign(a_clip) == -np.sign(a0))
+    assert np.all(np.sign(a_qp) == np.sign(a0))
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(1, 6))
 def test_identity_weighting_is_clipping(seed: int, n: int) -> None:
