@@ -80,9 +80,10 @@ class SlidingMode(Controller):
     *equivalent control* that cancels the model error. ``signals()`` shows s, −K sat(s/Φ)
     (``u_sw``), u_eq, the true d and max_i |d_i|/K_i (the assumption holds while it is < 1).
 
-    Discrete time: the layer acts as a damper K/Φ on s, with time constant ~ M_ii Φ/K_i; keep
-    it well above the control period (Φ ≳ 10 K_i T_c/M_ii), or the held torque overshoots
-    the layer and chatters even for Φ > 0.
+    Discrete time: inside the layer the switching term is a damper K/Φ on s, with time
+    constant ~ M_ii Φ/K_i. Once that is shorter than the control period T_c
+    (Φ < K_i T_c/M_ii) the held torque overshoots the layer every period and chatters even
+    for Φ > 0; a time constant of several periods keeps the continuous-time picture.
     """
 
     name = "sliding_mode"

@@ -144,7 +144,8 @@ def test_the_equivalent_control_cancels_the_model_error() -> None:
 
 def test_sliding_mode_chatters_as_the_layer_vanishes() -> None:
     """Φ = 0 (sign(s)): the switching torque jumps by more than K in most periods; Φ = 0.3
-    never does. Measured in the last second: 1401 jumps (Φ = 0) and 0 (Φ = 0.3)."""
+    never does. Measured in the last second: 1401 jumps (Φ = 0) and 0 (Φ = 0.3). The
+    sampled law chatters as soon as Φ < K T_c/M_ii (the docstring's discrete-time remark)."""
     K = 15.0
     smooth, sharp = sliding_run(K, 0.3), sliding_run(K, 0.0)
     last = smooth.t > 3.0
@@ -152,6 +153,12 @@ def test_sliding_mode_chatters_as_the_layer_vanishes() -> None:
     u_sharp = signal_matrix(sharp, "u_sw", 2)[sharp.t > 3.0]
     assert big_jumps(u_smooth, K) == 0
     assert big_jumps(u_sharp, K) > 500
+    # a layer thinner than K T_c/M_22 (= 0.024 rad/s here) chatters too; 0.1 does not
+    # (measured 1427 and 0 jumps)
+    for Phi, chatters in ((0.01, True), (0.1, False)):
+        tr = sliding_run(K, Phi)
+        jumps = big_jumps(signal_matrix(tr, "u_sw", 2)[tr.t > 3.0], K)
+        assert (jumps > 500) if chatters else (jumps == 0), (Phi, jumps)
     # the torque itself chatters: its total variation is many times larger
     tv = [np.abs(np.diff(tr.tau[tr.t > 3.0], axis=0)).sum() for tr in (smooth, sharp)]
     assert tv[1] > 20 * tv[0], tv
