@@ -48,7 +48,7 @@ def _kkt_residual(tau, tau0, Pi, lo, hi) -> float:
     return max(worst, float(np.maximum(lo - tau, 0).max()), float(np.maximum(tau - hi, 0).max()))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000), n=st.integers(1, 4))
 def test_qp_solver_matches_our_dual_solution(seed: int, n: int) -> None:
     """DAQP (through qpsolvers) and our projected Gauss–Seidel on the dual agree."""
@@ -110,7 +110,7 @@ def test_clipping_can_reverse_the_acceleration_the_qp_keeps_it() -> None:
     assert np.all(np.sign(a_qp) == np.sign(a0))
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000), n=st.integers(1, 6))
 def test_identity_weighting_is_clipping(seed: int, n: int) -> None:
     """Π = I separates joint by joint: the solver's optimum is exactly the clipped τ0."""
@@ -545,3 +545,22 @@ def test_flexible_pd_on_a_rigid_arm_says_what_it_needs() -> None:
     st_, ref = state_ref(2, 0)
     with pytest.raises(ControllerError, match="needs the motor angles .* planar2_flexible"):
         c.torque(st_, ref)
+
+
+@settings(max_examples=50, deadline=None, derandomize=True)
+@given(
+    D=st.floats(0.05, 10.0),
+    J=st.floats(0.01, 5.0),
+    K=st.floats(1.0, 1e4),
+    Kp=st.floats(0.1, 1e3),
+    Kd=st.floats(0.01, 1e2),
+)
+def test_one_joint_link_side_pd_is_unstable_for_any_gains(D, J, K, Kp, Kd) -> None:
+    """The docstring's argument: DJ s⁴ + (D + J)K s² + K K_D s + K K_P has no s³ term, so its
+    roots sum to zero and one has a positive real part; the motor-side polynomial
+    DJ s⁴ + D K_D s³ + (DK + JK + DK_P) s² + K K_D s + K K_P is Hurwitz."""
+    link = np.roots([D * J, 0.0, (D + J) * K, K * Kd, K * Kp])
+    assert link.real.max() > 0.0
+    # Routh–Hurwitz for a4 s⁴ + a3 s³ + a2 s² + a1 s + a0 (all a > 0)
+    a4, a3, a2, a1, a0 = D * J, D * Kd, D * K + J * K + D * Kp, K * Kd, K * Kp
+    assert a3 * a2 > a4 * a1 and a3 * a2 * a1 > a4 * a1 * a1 + a3 * a3 * a0
