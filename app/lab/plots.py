@@ -95,7 +95,7 @@ def plot_data(
     traces: dict[str, Trace],
     *,
     window: float = 10.0,
-    max_points: int = 240,
+    max_points: int = 200,
     tau_limit: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[Series]]:
     """(x, series) of one plot from the traces of slot "a" (and "b").

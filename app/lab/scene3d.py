@@ -220,11 +220,12 @@ class Trail:
             name, np.zeros((1, 2, 3), dtype=np.float32), color, thickness=width
         )
 
-    def add(self, p: np.ndarray) -> None:
+    def add(self, p: np.ndarray, send: bool = True) -> None:
+        """Append a point; draw the trail now only when ``send`` (the display thins updates)."""
         if self.points and float(np.sum((self.points[-1] - p) ** 2)) < 1e-10:
             return
         self.points.append(np.asarray(p, dtype=np.float32))
-        if len(self.points) >= 2:
+        if send and len(self.points) >= 2:
             P = np.array(self.points)
             self.handle.points = np.stack([P[:-1], P[1:]], axis=1)  # type: ignore[attr-defined]
 

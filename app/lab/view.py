@@ -24,7 +24,7 @@ from scenes.robots import ROBOTS, get_robot_spec
 from scenes.scenario import TORQUE_LIMIT_MODES
 from scenes.trajectories import TRAJECTORIES
 
-PLOT_HZ = 8.0
+PLOT_HZ = 5.0
 STATUS_HZ = 10.0
 PAYLOAD_MAX = {"planar2": 5.0, "pendulum": 5.0, "double_pendulum": 0.5, "ur5": 5.0, "panda": 3.0}
 RATES = ("physics rate", "500 Hz", "250 Hz", "100 Hz", "50 Hz", "20 Hz")
@@ -86,6 +86,7 @@ class LabView:
         self._status_shown = ""
         self.plot_updates = 0
         self.closed = False
+        self._tick = 0
         self.session = LabSession(state, view=None, start=False)
         self._build_gui()
         self.rebuild(self.session)
@@ -543,26 +544,29 @@ class LabView:
         now = time.perf_counter()
         sim, sim_b = s.sim, s.sim_b
         assert self.arm_a is not None
+        self._tick += 1
+        odd = self._tick % 2 == 1  # the ghost and the trails at half the display rate
         with self.client.atomic():
             self.arm_a.update(sim.d.qpos)
-            self.trail_a.add(self.arm_a.ee_position())
+            self.trail_a.add(self.arm_a.ee_position(), send=odd)
             ref = sim.reference(sim.t)
             joint = ref.q_d is not None
             self.ghost.visible = joint
             if self.target.visible != (not joint):
                 self.target.visible = not joint
             if ref.q_d is not None:
-                self.ghost.update(ref.q_d)
-                self.trail_d.add(self.ghost.ee_position())
+                if odd:
+                    self.ghost.update(ref.q_d)
+                    self.trail_d.add(self.ghost.ee_position())
             else:
                 assert ref.X_d is not None
                 if not np.array_equal(self.target.position, ref.X_d):
                     self.target.position = ref.X_d
-                self.trail_d.add(ref.X_d)
+                self.trail_d.add(ref.X_d, send=odd)
             self.arm_b.visible = sim_b is not None
             if sim_b is not None:
                 self.arm_b.update(sim_b.d.qpos)
-                self.trail_b.add(self.arm_b.ee_position())
+                self.trail_b.add(self.arm_b.ee_position(), send=odd)
             pay = s.scenario["payload"]
             for which in ("true", "believed"):
                 self.payload.set(which, pay[which]["mass"], tuple(pay[which]["com"]))
