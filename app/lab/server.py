@@ -57,24 +57,28 @@ class LabServer:
         self.viser.on_client_connect(self._connect)
         self.viser.on_client_disconnect(self._disconnect)
 
-    def _request_path(self, client: Any) -> str:
-        # viser keeps the websocket of each client; its request path carries ?lab=CODE.
-        # (viser internals, pinned version 1.1.1; tests/test_lab_sessions.py checks this.)
+    def _request(self, client: Any) -> tuple[str, str]:
+        """(path, host) of the tab's websocket request: the path carries ?lab=CODE, the Host
+        header the address the student used (for share links that work on their network).
+        (viser internals, pinned version 1.1.1; tests/test_lab_sessions.py checks this.)"""
         conns = getattr(self.viser._websock_server, "_live_connections", {})
-        conn = conns.get(client.client_id)
-        req = getattr(conn, "request", None)
-        return str(getattr(req, "path", "") or "")
+        req = getattr(conns.get(client.client_id), "request", None)
+        path = str(getattr(req, "path", "") or "")
+        headers = getattr(req, "headers", None)
+        host = str(headers.get("Host", "")) if headers is not None else ""
+        return path, host
 
     def _connect(self, client: Any) -> None:
         state, problem = None, ""
-        code = code_from_request_path(self._request_path(client))
+        path, host = self._request(client)
+        code = code_from_request_path(path)
         if code:
             try:
                 state = decode_state(code)
                 LabSession._validated(state)
             except (ShareCodeError, ValueError) as ex:
                 state, problem = None, f"the link's code could not be opened: {ex}"
-        view = LabView(client, state, self.url)
+        view = LabView(client, state, f"http://{host}" if host else self.url)
         if problem:
             view._err(problem)
         with self._lock:
