@@ -26,6 +26,8 @@ STATUSES = ("graded", "invalid", "error")
 
 @dataclass
 class TestResult:
+    __test__ = False  # not a pytest test class, despite the name
+
     name: str
     criterion: str
     scenario: str
