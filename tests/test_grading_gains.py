@@ -222,3 +222,33 @@ def test_submit_from_the_lab_and_the_public_page(a1) -> None:
         and page["criteria"][0]["hidden_scenarios"] == 1
     )
     assert page["settable"] == ["omega", "zeta"] and page["max_score"] == 18.0
+
+
+def test_grade_never_raises_for_any_gains(a1) -> None:
+    import dataclasses
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    short = dataclasses.replace(a1, scenarios=tuple(
+        dataclasses.replace(s, scenario=s.scenario.replace(duration=0.05)) for s in a1.scenarios
+    ))  # fmt: skip
+    values = st.one_of(
+        st.none(), st.booleans(), st.text(max_size=5), st.floats(allow_nan=True),
+        st.integers(-10, 10**6), st.lists(st.floats(-1e3, 1e3), max_size=4),
+        st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+    )  # fmt: skip
+    names = st.sampled_from(["omega", "zeta", "K_P", "gain_form", "x", ""])
+
+    @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(
+        st.dictionaries(names, values, max_size=3),
+        st.sampled_from([None, "computed_torque", "pd", "?"]),
+    )  # noqa: E501
+    def check(params, controller) -> None:
+        r = grade(short, GainsSubmission(params, controller=controller), plots=False)
+        assert r.status in ("graded", "invalid"), r.message
+        assert (r.status == "invalid") == (r.tests == [])
+        json.dumps(r.to_dict())
+
+    check()

@@ -141,7 +141,10 @@ def isolate(private: Iterable[str], uid: int | None, needed: Iterable[str] = ())
 
 
 def die_with_parent(parent: int) -> None:
-    """SIGKILL when the grader dies (Linux; set after the uid change, which clears it)."""
+    """SIGKILL when the grader dies (Linux; set after the uid change, which clears it).
+
+    Linux sends it when the *thread* that spawned the child ends: grade() spawns, runs and
+    closes its sandboxes in one call, on one thread."""
     if sys.platform.startswith("linux"):
         _libc().prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     if os.getppid() != parent:  # it died before the line above
