@@ -20,7 +20,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-from app.lab.session import default_scenario_dict
+from app.lab.presets import default_scenario_dict
 from app.lab.share import encode_state
 from app.lab.wsclient import ClientPool, LabClient, wait_until
 

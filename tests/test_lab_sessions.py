@@ -21,8 +21,9 @@ import pytest
 from app.cli import main as cli_main
 from app.lab.gui import ParamPanel, hint, label, symbol, trajectory_from_texts
 from app.lab.plots import nice, plot_data, violation_marks, window_indices, y_range
+from app.lab.presets import default_scenario_dict
 from app.lab.server import LabServer
-from app.lab.session import LabSession, default_scenario_dict
+from app.lab.session import LabSession
 from app.lab.share import ShareCodeError, code_from_request_path, decode_state, encode_state
 from app.lab.wsclient import ClientPool, wait_until
 from controllers.base import controller_classes, param_specs

@@ -16,8 +16,9 @@ import numpy as np
 
 from app.lab import gui as lg
 from app.lab.plots import OKABE_ITO, RollingPlots, plot_data
+from app.lab.presets import presets
 from app.lab.scene3d import ArmView, PayloadMarks, Trail, arm_geometry
-from app.lab.session import SPEEDS, LabSession, presets
+from app.lab.session import SPEEDS, LabSession
 from app.lab.share import decode_state, encode_state, share_link
 from controllers.base import controller_classes, get_controller_class
 from scenes.robots import ROBOTS, get_robot_spec
