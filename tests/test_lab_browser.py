@@ -167,8 +167,14 @@ def test_the_v_plot_updates(page):
     from PIL import Image
 
     def v_plot() -> np.ndarray:
-        c = page.locator(".uplot").first
-        return np.asarray(Image.open(io.BytesIO(c.screenshot())).convert("L")).astype(int)
+        for attempt in range(3):  # a plot whose range changes is re-created: try again
+            try:
+                png = page.locator(".uplot").first.screenshot(timeout=10_000)
+                return np.asarray(Image.open(io.BytesIO(png)).convert("L")).astype(int)
+            except Exception:
+                if attempt == 2:
+                    raise
+        raise AssertionError("unreachable")
 
     page.get_by_text("Lyapunov function V(t)").first.wait_for(timeout=10_000)
     a = v_plot()

@@ -212,6 +212,7 @@ class RollingPlots:
         self.handles: dict[str, Any] = {}
         self.layout: dict[str, tuple[str, ...]] = {}
         self.units: dict[str, str] = {}
+        self.ranges: dict[str, tuple[float, float]] = {}
         self.updates = 0
 
     def _axes(self, kind: str, unit: str) -> tuple[dict[str, Any], ...]:
@@ -227,7 +228,7 @@ class RollingPlots:
         labels = tuple(s.label for s in series)
         data = (x.astype(np.float64), *[s.values.astype(np.float64) for s in series])
         h = self.handles.get(kind)
-        yr = y_range(series)
+        yr = self._sticky(kind, y_range(series))
         labels = (*labels, f"{yr[0]:g}..{yr[1]:g}")  # a new range re-creates the plot
         if not series:  # nothing to show (a law without signals or without V): no plot
             if h is not None:
@@ -242,9 +243,25 @@ class RollingPlots:
                 self.handles[kind] = self._add(kind, data, series, unit, yr)
             self.layout[kind] = labels
             self.units[kind] = unit
+            self.ranges[kind] = yr
         else:
             h.data = data
         self.updates += 1
+
+    def _sticky(self, kind: str, yr: tuple[float, float]) -> tuple[float, float]:
+        """Keep the shown range while the data fits in it and fills a quarter of it: a plot is
+        re-created (viser's uPlot does not take a new scale in place), so rarely."""
+        old = self.ranges.get(kind)
+        if old is None:
+            return yr
+        inside = old[0] <= yr[0] and yr[1] <= old[1]
+        if inside and (yr[1] - yr[0]) >= 0.25 * (old[1] - old[0]):
+            return old
+        return yr
+
+    @staticmethod
+    def _scales(yr: tuple[float, float]) -> dict[str, Any]:
+        return {"x": {"time": False}, "y": {"auto": False, "range": [yr[0], yr[1]]}}
 
     def _add(
         self,
@@ -259,7 +276,7 @@ class RollingPlots:
             data=data,
             series=({"label": "t [s]"}, *cfgs),
             title=PLOT_TITLES[kind][0],
-            scales={"x": {"time": False}, "y": {"auto": False, "range": list(yr)}},
+            scales=self._scales(yr),
             axes=self._axes(kind, unit),
             legend={"show": True, "live": True},
             height=self.height,
