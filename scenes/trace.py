@@ -179,8 +179,8 @@ class Trace:
         state moves fast within a period (right after a set-point step); the floor, a rate of
         1e-4 of V's scale per second, hides the zero-order-hold residue that a continuous-time
         theorem ignores once V has decayed by several decades (a rise that slow is invisible on
-        the plot; real violations raise V at a good fraction of its scale per second). Samples without a certificate (NaN)
-        never count.
+        the plot; real violations raise V at a good fraction of its scale per second). Samples
+        without a certificate (NaN) never count.
         """
         V, bound, t = self.V, self.Vdot_bound, self.t
         out = np.zeros(V.size, dtype=bool)
