@@ -85,7 +85,8 @@ class LabView(LabTabs):
         )
         R = geom.reach
         planar = robot in ("planar2", "pendulum", "double_pendulum")
-        look = np.array((0.3 * R, 0.0, -0.3 * R if planar else 0.3 * R))
+        # A planar arm sweeps a disc of radius R about its base: centre the view on the base.
+        look = np.array((0.0, 0.0, 0.0)) if planar else np.array((0.3 * R, 0.0, 0.3 * R))
         d = np.array((0.15, -1.0, 0.25)) if planar else np.array((1.0, -1.0, 0.7))
         cam = self.client.camera
         cam.position = look + 2.4 * R * d / np.linalg.norm(d)  # position first: it moves look_at
