@@ -48,7 +48,7 @@ import math
 import os
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -468,6 +468,9 @@ class Site:
     lessons_url: str = "/lessons"
     lab_base: str | None = None
     progress_url: str = ""
+    # state → the lab's address for it; the classroom front sets this (app.web.labs places
+    # each student's lab); None: a share link on lab_base
+    lab_link: Callable[[dict[str, Any]], str] | None = None
 
     def lesson_href(self, slug: str) -> str:
         return f"{self.lessons_url}/{slug}"
@@ -485,7 +488,10 @@ def _preset_html(preset: Preset | None, site: Site, *, button: str = "tryit") ->
             f'<button type="button" disabled>◷ {escape(preset.label)}</button>'
             f'<p class="tryit-note">Coming soon: this preset waits for {waits}.</p></div>'
         )
-    url = escape(share_link(_lab_base(site.lab_base), encode_state(state)))
+    if site.lab_link is not None:
+        url = escape(site.lab_link(state))
+    else:
+        url = escape(share_link(_lab_base(site.lab_base), encode_state(state)))
     sc = state["scenario"]
     base = sc.get("title") or sc["name"]
     if preset.override:

@@ -1,0 +1,273 @@
+"""Instructor pages (all need instructor rights): the dashboard — who is connected now, each
+student's latest and best score per assignment, a score histogram, every submission —, "follow
+me", class codes, creating an assignment from a file (with the check's messages) and the CSV
+export of grades.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import io
+from typing import Annotated, Any
+
+from fastapi import APIRouter, File, Form, Request, UploadFile
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+
+from app.web.deps import need_instructor, room
+from app.web.html import escape, histogram_svg, message, page, score_text, table, when
+from app.web.student import _sub_table
+
+router = APIRouter()
+CSV_COLUMNS = (
+    "class",
+    "student",
+    "student_id",
+    "assignment",
+    "attempts",
+    "latest_score",
+    "best_score",
+    "max_score",
+    "best_submission",
+    "latest_graded_at",
+)
+
+
+@functools.lru_cache(maxsize=1)
+def follow_choices() -> tuple[tuple[str, str], ...]:
+    """(value, label) of what "follow me" can show: every lesson preset, then the catalog."""
+    from app.lab.presets import presets
+    from app.web.lessons import PendingPresetError, load_lessons, preset_state
+
+    out: list[tuple[str, str]] = []
+    for lesson in load_lessons():
+        for p in lesson.presets:
+            try:
+                preset_state(p)
+            except (PendingPresetError, ValueError):
+                continue
+            out.append((f"lesson:{lesson.slug}:{p.id}", f"Lesson {lesson.number} · {p.label}"))
+    out += [(f"catalog:{label}", label) for label in presets()]
+    return tuple(out)
+
+
+def follow_state(choice: str, code: str = "") -> dict[str, Any]:
+    """The lab state for a "follow me" choice, or for a pasted share code."""
+    from app.lab.presets import presets
+    from app.lab.share import decode_state
+    from app.web.lessons import load_lesson, preset_state
+
+    if code.strip():
+        return decode_state(code.strip())
+    kind, _, rest = choice.partition(":")
+    if kind == "lesson":
+        slug, _, pid = rest.partition(":")
+        for p in load_lesson(slug).presets:
+            if p.id == pid:
+                return preset_state(p)
+    elif kind == "catalog" and rest in presets():
+        return {"v": 1, "scenario": presets()[rest], "compare": None, "speed": "1×"}
+    raise ValueError(f"no preset {choice!r}: choose one from the list or paste a share code")
+
+
+def _connected(r: Any) -> str:
+    rows = [
+        [
+            escape(s["name"]),
+            escape(s["class_code"]),
+            "lab open" if s["in_lab"] else "page",
+            f"{s['ago']:.0f} s ago",
+        ]
+        for s in r.connected()
+    ]
+    return f'<h2 id="connected">Connected now ({len(rows)})</h2>' + table(
+        ["Student", "Class", "Where", "Last seen"], rows, empty="Nobody right now."
+    )
+
+
+def _follow() -> str:
+    opts = "".join(
+        f'<option value="{escape(v)}">{escape(label)}</option>' for v, label in follow_choices()
+    )
+    return (
+        '<h2 id="follow">Follow me</h2><p>Open a preset in every student\'s lab that is open '
+        "now (for a lecture).</p>"
+        '<form method="post" action="/instructor/follow" class="stack">'
+        f'<label>Preset <select name="choice">{opts}</select></label>'
+        '<label>or a share code <input name="code" placeholder="ml1.…"></label>'
+        '<button type="submit">Show it in every lab</button></form>'
+    )
+
+
+def _grades(r: Any) -> str:
+    grades = r.store.grades()
+    out = [
+        '<h2 id="grades">Grades</h2><p><a class="button" href="/instructor/grades.csv">'
+        "Export all grades (CSV)</a></p>"
+    ]
+    for a in r.assignment_list():
+        rows = [g for g in grades if g["assignment_id"] == a.id]
+        fr = [g["best"] / g["max_score"] for g in rows if g["max_score"]]
+        cells = [
+            [
+                escape(g["student"]),
+                escape(g["class_code"]),
+                str(g["attempts"]),
+                f'<a href="/submissions/{g["latest_id"]}">'
+                f"{escape(score_text(g['latest'], g['max_score']))}</a>",
+                f'<a href="/submissions/{g["best_id"]}">'
+                f"{escape(score_text(g['best'], g['max_score']))}</a>",
+                escape(when(g["latest_at"])),
+            ]
+            for g in rows
+        ]
+        out.append(
+            f'<section class="grades" id="grades-{escape(a.id)}"><h3>{escape(a.title)} '
+            f'<a href="/instructor/grades.csv?assignment={escape(a.id)}">CSV</a></h3>'
+            '<div class="side-by-side">'
+            + table(
+                ["Student", "Class", "Graded attempts", "Latest", "Best", "Last graded"],
+                cells,
+                empty="No graded submission yet.",
+            )
+            + histogram_svg(fr, a.title)
+            + "</div></section>"
+        )
+    return "".join(out)
+
+
+def _classes(r: Any) -> str:
+    rows = [[f"<code>{escape(c['code'])}</code>", escape(c["title"])] for c in r.store.classes()]
+    return (
+        '<h2 id="classes">Classes</h2><p>Students join at <code>/join</code> with a code.</p>'
+        + table(["Code", "Title"], rows, empty="No class yet: create one.")
+        + '<form method="post" action="/instructor/classes" class="inline-form">'
+        '<label>Code <input name="code" required pattern="[A-Za-z0-9-]{1,32}"></label> '
+        '<label>Title <input name="title"></label> <button type="submit">Create</button></form>'
+    )
+
+
+def _create_form() -> str:
+    return (
+        '<h2 id="create">Add an assignment</h2><p>Upload an <code>assignment.toml</code> '
+        '(format: <a href="/docs/assignments">the assignment format</a>). It is checked as '
+        "<code>motionlab assignment check</code> does; a file with the id of an existing one "
+        "replaces it (its submissions are kept).</p>"
+        '<form method="post" action="/instructor/assignments" enctype="multipart/form-data">'
+        '<label>File <input type="file" name="file" accept=".toml" required></label> '
+        '<button type="submit">Check and add</button></form>'
+    )
+
+
+@router.get("/instructor", response_class=HTMLResponse)
+def dashboard(request: Request, sent: int | None = None) -> str:
+    v = need_instructor(request)
+    r = room(request)
+    note = ""
+    if sent is not None:
+        note = message(f"Sent to {sent} open lab(s).", "ok")
+    subs = r.store.submissions()[:200]
+    body = (
+        "<h1>Instructor dashboard</h1>"
+        + note
+        + _connected(r)
+        + _follow()
+        + _grades(r)
+        + '<h2 id="submissions">Submissions (newest first)</h2>'
+        + _sub_table(subs, who=True, empty="No submission yet.")
+        + _classes(r)
+        + _create_form()
+    )
+    return page("Dashboard", body, v)
+
+
+@router.post("/instructor/assignments", response_class=HTMLResponse)
+async def create_assignment(request: Request, file: Annotated[UploadFile, File()]) -> Response:
+    from starlette.concurrency import run_in_threadpool
+
+    v = need_instructor(request)
+    r = room(request)
+    raw = await file.read(1024 * 1024)
+    name = file.filename or "assignment.toml"
+    try:
+        text = raw.decode("utf-8")
+        a, warnings = await run_in_threadpool(r.add_assignment, text, name, by=v.name)
+    except (ValueError, UnicodeDecodeError) as ex:  # AssignmentError, ScenarioError, ...
+        body = (
+            "<h1>The assignment was not added</h1>"
+            + message(f"<code>{escape(name)}</code>: {escape(str(ex))}", "error")
+            + "<p>Fix the field named above and upload the file again.</p>"
+            + _create_form()
+        )
+        return HTMLResponse(page("Not added", body, v), status_code=400)
+    items = "".join(f"<li>warning: {escape(w)}</li>" for w in warnings)
+    body = (
+        f"<h1>Added: {escape(a.title)}</h1>"
+        + message(
+            f"<code>{escape(name)}</code> checks: id <code>{escape(a.id)}</code>, "
+            f"{len(a.scenarios)} scenario(s) ({len(a.hidden_scenarios)} hidden), "
+            f"{a.max_score:g} points.",
+            "ok",
+        )
+        + (f'<ul class="warnings">{items}</ul>' if items else "")
+        + f'<p><a href="/assignments/{escape(a.id)}">Open the assignment page</a> · '
+        '<a href="/instructor">Dashboard</a></p>'
+    )
+    return HTMLResponse(page("Added", body, v))
+
+
+@router.get("/instructor/grades.csv")
+def grades_csv(request: Request, assignment: str | None = None) -> Response:
+    need_instructor(request)
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(CSV_COLUMNS)
+    for g in room(request).store.grades():
+        if assignment and g["assignment_id"] != assignment:
+            continue
+        w.writerow(
+            [
+                g["class_code"],
+                g["student"],
+                g["student_id"],
+                g["assignment_id"],
+                g["attempts"],
+                f"{g['latest']:g}",
+                f"{g['best']:g}",
+                f"{g['max_score']:g}",
+                g["best_id"],
+                when(g["latest_at"]),
+            ]
+        )
+    name = f"grades-{assignment}.csv" if assignment else "grades.csv"
+    return Response(
+        buf.getvalue(),
+        media_type="text/csv; charset=utf-8",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
+
+
+@router.post("/instructor/follow", response_model=None)
+def follow(request: Request, choice: str = Form(""), code: str = Form("")) -> Response:
+    v = need_instructor(request)
+    r = room(request)
+    try:
+        state = follow_state(choice, code)
+        n = r.broadcast(state)
+    except ValueError as ex:
+        body = message(f"Not sent: {escape(str(ex))}", "error") + _follow()
+        return HTMLResponse(page("Follow me", body, v), status_code=400)
+    return RedirectResponse(f"/instructor?sent={n}#follow", status_code=303)
+
+
+@router.post("/instructor/classes", response_model=None)
+def create_class(request: Request, code: str = Form(...), title: str = Form("")) -> Response:
+    v = need_instructor(request)
+    from app.store import StoreError
+
+    try:
+        room(request).store.create_class(code, title)
+    except StoreError as ex:
+        body = message(escape(str(ex)), "error") + _classes(room(request))
+        return HTMLResponse(page("Classes", body, v), status_code=400)
+    return RedirectResponse("/instructor#classes", status_code=303)
