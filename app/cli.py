@@ -5,7 +5,7 @@
     motionlab list [robots|controllers|scenarios]
     motionlab bench [--robot ur5] [--steps N]
     motionlab bench-lab [--robot ur5] [--sessions 1,5,10] [--seconds S]
-    motionlab serve [--host H] [--port P]
+    motionlab serve [--host H] [--port P] [--lab-port P] [--config FILE] [--assignments PATH]
     motionlab ports SCENARIO [--direction X,Y,Z] [--out DIR]
     motionlab assignment check FILE
     motionlab grade ASSIGNMENT SUBMISSION [--format json|gradescope|prairielearn] [--out DIR]
@@ -180,17 +180,10 @@ def cmd_bench_lab(args: argparse.Namespace) -> int:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    try:
-        from app.lab.server import serve  # the browser lab
-    except ImportError:
-        print(
-            f"motionlab serve: the browser lab is not built yet; it will be served at "
-            f"http://{args.host}:{args.port}/. Meanwhile use `motionlab run` and "
-            "`motionlab list` (see README).",
-            file=sys.stderr,
-        )
-        return EXIT_RUN_FAILED
-    return int(serve(host=args.host, port=args.port, workers=args.workers) or 0)
+    """The classroom front on --port and the lab on --lab-port (default port + 1)."""
+    from app.web.server import run_from_args
+
+    return int(run_from_args(args) or 0)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -236,10 +229,10 @@ def make_parser() -> argparse.ArgumentParser:
     bl.add_argument("--seconds", type=float, default=8.0, help="measurement time per N")
     bl.set_defaults(fn=cmd_bench_lab)
 
-    s = sub.add_parser("serve", help="start the browser lab")
-    s.add_argument("--host", default="127.0.0.1")
-    s.add_argument("--port", type=int, default=8000)
-    s.add_argument("--workers", type=int, default=None)
+    s = sub.add_parser("serve", help="start the classroom (lessons, assignments) and the lab")
+    from app.web.server import add_serve_arguments  # (app/web/server.py)
+
+    add_serve_arguments(s)
     s.set_defaults(fn=cmd_serve)
 
     from app.grading.cli import add_commands  # assignment check, grade (app/grading/cli.py)

@@ -20,6 +20,7 @@ from typing import Any
 
 import viser
 
+from app.lab.classroom import ClassroomHooks
 from app.lab.session import LabSession
 from app.lab.share import ShareCodeError, code_from_request_path, decode_state
 from app.lab.view import LabView
@@ -45,8 +46,16 @@ def release_memory() -> None:
 class LabServer:
     """A running lab: ``url``, ``views`` (client id → LabView), ``stop()``."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8000, *, verbose: bool = False):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 8000,
+        *,
+        verbose: bool = False,
+        submit_url: str = "",
+    ):
         self.viser = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.submit_url = submit_url  # the classroom's POST /api/lab/submit (app.web)
         self.host = host
         self.port = self.viser.get_port()
         shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
@@ -69,18 +78,22 @@ class LabServer:
         return path, host
 
     def _connect(self, client: Any) -> None:
-        state, problem = None, ""
+        state, problem, room = None, "", None
         path, host = self._request(client)
         code = code_from_request_path(path)
         if code:
             try:
                 state = decode_state(code)
+                room = state.pop("classroom", None)  # never shown, never in a share code
                 LabSession._validated(state)
             except (ShareCodeError, ValueError) as ex:
                 state, problem = None, f"the link's code could not be opened: {ex}"
         view = LabView(client, state, f"http://{host}" if host else self.url)
         if problem:
             view._err(problem)
+        view.classroom = ClassroomHooks(
+            view, room if isinstance(room, dict) else None, self.submit_url
+        )
         with self._lock:
             self.views[client.client_id] = view
             self.opened += 1
@@ -99,6 +112,29 @@ class LabServer:
     def sessions(self) -> list[LabSession]:
         with self._lock:
             return [v.session for v in self.views.values()]
+
+    def broadcast_state(self, state: dict[str, Any], note: str = "") -> int:
+        """ "Follow me": open ``state`` (a share-code state) in every open tab; returns how many.
+        Validated once first (a bad state raises and changes nothing)."""
+        st = {k: v for k, v in state.items() if k != "classroom"}
+        LabSession._validated(st)
+        title = st["scenario"].get("title") or st["scenario"].get("name", "")
+        with self._lock:
+            views = list(self.views.values())
+        n = 0
+        for view in views:
+            if view.closed or view.session is None:
+                continue
+            view.session.load_state(st)
+            view.session.notice = note or f"your instructor opened: {title}"
+            n += 1
+        return n
+
+    def classroom_students(self) -> list[int]:
+        """The student ids of the open tabs that the classroom front opened for a student."""
+        with self._lock:
+            hooks = [getattr(v, "classroom", None) for v in self.views.values()]
+        return sorted({h.student for h in hooks if h is not None and h.student is not None})
 
     def stop(self) -> None:
         for view in list(self.views.values()):

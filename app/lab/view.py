@@ -34,6 +34,8 @@ from scenes.trajectories import TRAJECTORIES
 class LabView(LabTabs):
     """One browser tab of the lab."""
 
+    classroom: Any = None  # app.lab.classroom.ClassroomHooks, set by the server
+
     def __init__(self, client: Any, state: dict[str, Any] | None, http_url: str) -> None:
         self.client, self.gui, self.scene = client, client.gui, client.scene
         self.http_url = http_url
@@ -203,6 +205,8 @@ class LabView(LabTabs):
             self.notice.content = f"ℹ {s.notice}"
             self.notice.visible = True
             s.notice = ""
+        if self.classroom is not None:
+            self.classroom.status(st)  # tells the embedding page when a run ends
 
     def _plots(self, s: LabSession) -> None:
         traces = {"a": s.sim.trace}
