@@ -1,0 +1,289 @@
+"""The front's lab routes: viser's page and a websocket relay to the lab workers.
+
+:func:`mount_relay` adds to a FastAPI/Starlette app:
+
+* ``GET /lab/`` — viser's client page (one self-contained file shipped with viser) with a
+  small script in front of it: it gives the tab a *seat* (kept in the page address, so a reload
+  keeps it), points viser's websocket at this same address (``/lab/?seat=…&lab=CODE``) and
+  reports when the tab is hidden or shown (``POST /lab/visibility``: a hidden tab's run is held
+  and costs no CPU);
+* ``WS /lab/`` — the relay: the pool places the seat on a worker, the relay opens the
+  worker's viser websocket (with the browser's Host, so share links point at the front) and
+  copies frames both ways. Only viser's own messages go to the worker: binary msgpack maps of
+  at most ``MAX_MESSAGE`` bytes; anything else closes that tab's connection (1008) with a
+  message, and nothing else is touched. When the worker dies, the tab is closed with 1012 and
+  a reason; viser's page shows "reconnecting" and connects again within a second, and the pool
+  places it on a live worker in its last configuration;
+* ``GET /cluster/status`` — workers, their load and restarts, the front's own CPU;
+* ``POST /cluster/register`` — a remote worker's heartbeat (:mod:`app.cluster.remote`).
+
+Lab links are relative (``/lab/?lab=CODE``): they work at whatever address the browser used.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import gzip
+import hmac
+import json
+import re
+import urllib.parse
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import viser
+import websockets
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+from starlette.responses import JSONResponse, Response
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from app.cluster.pool import LabWorkerPool, PoolError
+from app.cluster.remote import TOKEN_HEADER
+
+PREFIX = "/lab"
+MAX_MESSAGE = 1 << 20  # bytes from a browser: viser's own are under a few kB
+ATTACH_WAIT = 15.0  # s a connecting tab waits for a worker to be up (during a restart)
+SEAT_RE = re.compile(r"^[A-Za-z0-9._-]{1,80}$")
+CLOSE_RESTART = 1012  # "service restart": viser's page reconnects
+CLOSE_POLICY = 1008
+CLOSE_TRY_AGAIN = 1013
+RESTART_REASON = "the lab worker restarted: reconnecting with your last configuration"
+
+PAGE_SCRIPT = """<script>
+(function () {
+  var loc = window.location, page = new URLSearchParams(loc.search);
+  var ws = page.get("websocket") || "";
+  var inner = new URLSearchParams(ws.indexOf("?") >= 0 ? ws.slice(ws.indexOf("?") + 1) : "");
+  function pick(k) { return page.get(k) || inner.get(k) || ""; }
+  var seat = pick("seat");
+  if (!/^[A-Za-z0-9._-]{1,80}$/.test(seat)) {
+    var a = new Uint8Array(8);
+    crypto.getRandomValues(a);
+    seat = Array.from(a, function (b) { return ("0" + b.toString(16)).slice(-2); }).join("");
+  }
+  var dir = loc.pathname.replace(/\\/?$/, "/");
+  var q = new URLSearchParams();
+  q.set("seat", seat);
+  var lab = pick("lab");
+  if (lab) q.set("lab", lab);
+  var out = new URLSearchParams(q);
+  out.set("websocket", (loc.protocol === "https:" ? "wss://" : "ws://") + loc.host + dir + "?" + q);
+  history.replaceState(null, "", dir + "?" + out);
+  function report() {
+    var body = JSON.stringify({ seat: seat, hidden: document.hidden });
+    if (navigator.sendBeacon) navigator.sendBeacon(dir + "visibility", body);
+    else fetch(dir + "visibility", { method: "POST", body: body, keepalive: true });
+  }
+  document.addEventListener("visibilitychange", report);
+})();
+</script>"""
+
+
+class HostileMessage(ValueError):  # noqa: N818 (a message, not an error of ours)
+    """A browser sent what viser's page never sends."""
+
+
+@cache
+def page_bytes() -> tuple[bytes, bytes]:
+    """viser's client page with the seat/visibility script; (plain, gzip)."""
+    html = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_text()
+    patched = html.replace("<head>", "<head>" + PAGE_SCRIPT, 1).encode()
+    return patched, gzip.compress(patched, 6)
+
+
+def check_message(data: bytes | None) -> bytes:
+    """A browser's message as viser's page sends it (binary msgpack map with a 'type'), or
+    :class:`HostileMessage` saying what was expected."""
+    if data is None:
+        raise HostileMessage("the lab accepts only viser's binary messages, got a text frame")
+    if len(data) > MAX_MESSAGE:
+        raise HostileMessage(f"a message of {len(data)} bytes; at most {MAX_MESSAGE} are accepted")
+    try:
+        msg = msgspec.msgpack.decode(data)
+    except msgspec.DecodeError:
+        raise HostileMessage("a message that is not msgpack (viser's wire format)") from None
+    if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):
+        raise HostileMessage("a msgpack message without a 'type' (viser's messages are typed maps)")
+    return data
+
+
+def worker_path(seat: str, code: str, restore: str) -> str:
+    params = {"seat": seat}
+    if restore:
+        params.update(lab=restore, restored="1")
+    elif code:
+        params["lab"] = code
+    return "/?" + urllib.parse.urlencode(params)
+
+
+class Relay:
+    """The lab routes of one front, bound to its pool (see the module docstring)."""
+
+    def __init__(self, pool: LabWorkerPool) -> None:
+        self.pool = pool
+        self.open = 0  # relayed connections now
+        self.total = 0
+        self.rejected = 0  # hostile messages
+
+    async def page(self, request: Request) -> Response:
+        plain, packed = page_bytes()
+        gz = "gzip" in request.headers.get("accept-encoding", "")
+        headers = {"Cache-Control": "no-cache"}
+        if gz:
+            headers["Content-Encoding"] = "gzip"
+        return Response(packed if gz else plain, media_type="text/html", headers=headers)
+
+    async def visibility(self, request: Request) -> Response:
+        body = await request.body()
+        try:
+            d = json.loads(body[:1000])
+            seat, hidden = d["seat"], d["hidden"]
+            if not (isinstance(seat, str) and SEAT_RE.match(seat) and isinstance(hidden, bool)):
+                raise ValueError
+        except (ValueError, KeyError, TypeError):
+            return JSONResponse({"error": 'expected {"seat": "...", "hidden": true|false}'}, 400)
+        try:
+            found = await run_in_threadpool(self.pool.set_hidden, seat, hidden)
+        except (OSError, PoolError) as ex:
+            return JSONResponse({"error": f"the lab worker did not answer: {ex}"}, 503)
+        return JSONResponse({"found": found})
+
+    async def status(self, request: Request) -> Response:
+        st = self.pool.status()
+        st["relay"] = {"open": self.open, "total": self.total, "rejected": self.rejected}
+        return JSONResponse(st)
+
+    async def register(self, request: Request) -> Response:
+        want = self.pool.token
+        if not want:
+            return JSONResponse(
+                {
+                    "error": "this front accepts no remote workers: start it with "
+                    "MOTIONLAB_CLUSTER_TOKEN set (the same secret on every worker)"
+                },
+                403,
+            )
+        if not hmac.compare_digest(request.headers.get(TOKEN_HEADER, ""), want):
+            return JSONResponse({"error": f"wrong or missing {TOKEN_HEADER}"}, 403)
+        try:
+            d = json.loads((await request.body())[:4000])
+            new = self.pool.register_remote(str(d["name"]), d["lab_url"], d["control_url"])
+        except (ValueError, KeyError, TypeError) as ex:
+            return JSONResponse({"error": f"expected name, lab_url, control_url: {ex}"}, 400)
+        return JSONResponse({"registered": new})
+
+    async def socket(self, ws: WebSocket) -> None:
+        protos = [p for p in ws.scope.get("subprotocols", []) if p.startswith("viser-v")]
+        if not protos:
+            await ws.close(CLOSE_POLICY, "expected viser's websocket subprotocol viser-v…")
+            return
+        q = ws.query_params
+        seat = q.get("seat", "")
+        if not SEAT_RE.match(seat):
+            seat = self.pool.new_seat_id()
+        elif self.pool.seat_in_use(seat):  # the same page open twice: two seats
+            seat = f"{seat[:60]}-{self.pool.new_seat_id()[:6]}"
+        got = None
+        loop = asyncio.get_running_loop()
+        t0 = loop.time()
+        while got is None and loop.time() - t0 < ATTACH_WAIT:
+            got = self.pool.attach(seat)
+            if got is None:
+                await asyncio.sleep(0.2)
+        if got is None:
+            await ws.close(CLOSE_TRY_AGAIN, "no lab worker is up yet: retrying")
+            return
+        worker, restore = got
+        headers = {"X-Forwarded-Host": ws.headers.get("host", ""), "X-Forwarded-Prefix": PREFIX}
+        try:
+            upstream = await websockets.connect(
+                worker.lab_url + worker_path(seat, q.get("lab", ""), restore),
+                subprotocols=[websockets.Subprotocol(protos[0])],
+                additional_headers=headers,
+                max_size=None,
+                compression=None,
+                open_timeout=10,
+                ping_interval=None,
+            )
+        except (OSError, websockets.InvalidHandshake, TimeoutError) as ex:
+            self.pool.check(worker.name, refused=True)
+            self.pool.detach(seat)
+            await ws.close(CLOSE_RESTART, f"the lab worker could not be reached ({ex}): retrying")
+            return
+        await ws.accept(subprotocol=protos[0])
+        self.open += 1
+        self.total += 1
+        broken = False
+        try:
+            broken = await self._pump(ws, upstream, worker.name)
+        finally:
+            self.open -= 1
+            self.pool.detach(seat, broken=broken)
+
+    async def _pump(self, ws: WebSocket, upstream: Any, worker: str) -> bool:
+        """Copy frames both ways until one side ends; True when the worker's side broke."""
+
+        async def up() -> str:
+            while True:
+                msg = await ws.receive()
+                if msg["type"] == "websocket.disconnect":
+                    return "browser"
+                await upstream.send(check_message(msg.get("bytes")))
+
+        async def down() -> str:
+            async for raw in upstream:
+                await ws.send_bytes(raw if isinstance(raw, bytes) else raw.encode())
+            return "worker"
+
+        tasks = [asyncio.create_task(up()), asyncio.create_task(down())]
+        try:
+            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+        first = next(iter(done))
+        ex = first.exception()
+        if ex is None and first.result() == "browser":  # the tab closed
+            await upstream.close()
+            return False
+        if isinstance(ex, HostileMessage):
+            self.rejected += 1
+            await upstream.close()
+            await _close(ws, CLOSE_POLICY, str(ex)[:120])
+            return False
+        if isinstance(ex, WebSocketDisconnect | RuntimeError):  # the browser went away
+            await upstream.close()
+            return False
+        if isinstance(ex, websockets.ConnectionClosedError) or upstream.close_code not in (
+            1000,
+            1001,
+        ):  # the worker died (or hung and was killed): the page reconnects
+            self.pool.check(worker)
+            await _close(ws, CLOSE_RESTART, RESTART_REASON)
+            return True
+        await upstream.close()
+        await _close(ws, upstream.close_code or 1000, upstream.close_reason or "")
+        return False
+
+
+async def _close(ws: WebSocket, code: int, reason: str) -> None:
+    try:
+        await ws.close(code, reason)
+    except (RuntimeError, OSError):  # already closed by the browser
+        pass
+
+
+def mount_relay(app: Any, pool: LabWorkerPool) -> Relay:
+    """Add the lab routes to ``app`` (FastAPI or Starlette); returns the :class:`Relay`."""
+    relay = Relay(pool)
+    for path in (PREFIX, PREFIX + "/"):
+        app.router.add_route(path, relay.page, methods=["GET"])
+        app.router.add_websocket_route(path, relay.socket)
+    app.router.add_route(PREFIX + "/visibility", relay.visibility, methods=["POST"])
+    app.router.add_route("/cluster/status", relay.status, methods=["GET"])
+    app.router.add_route("/cluster/register", relay.register, methods=["POST"])
+    return relay

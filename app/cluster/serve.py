@@ -1,0 +1,109 @@
+"""``motionlab serve --workers N``: the front (FastAPI) with N lab worker processes behind it.
+
+:class:`ClusterLabs` is the front's :class:`app.web.labs.LabDirectory` for a pool: a lab link
+is the relative address ``/lab/?lab=CODE`` on the front itself (the relay), follow-me reaches
+every worker, and "connected" is the union of the workers' students. :func:`build_front` makes
+the classroom app (``app.web.app.create_app``) with that directory, or, where the classroom
+front is not installed, a bare one (``/health`` and the lab); :func:`serve_cluster` runs it.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+from typing import Any
+
+from app.cluster.pool import LabWorkerPool
+from app.cluster.relay import MAX_MESSAGE, PREFIX, mount_relay
+from app.lab.share import encode_state
+
+
+class ClusterLabs:
+    """Lab placement through the pool (the three methods of ``LabDirectory``)."""
+
+    def __init__(self, pool: LabWorkerPool) -> None:
+        self.pool = pool
+
+    def url_for(self, student: int | None, state: dict[str, Any], host: str = "") -> str:
+        return f"{PREFIX}/?lab={encode_state(state)}"
+
+    def broadcast(self, state: dict[str, Any]) -> int:
+        return self.pool.broadcast(state)
+
+    def connected(self) -> set[int]:
+        return self.pool.connected()
+
+
+def bare_front() -> Any:
+    """The front without the classroom: the lab at ``/`` and ``/health``."""
+    from fastapi import FastAPI
+    from fastapi.responses import RedirectResponse
+
+    app = FastAPI(title="motionlab")
+
+    @app.get("/")
+    def home() -> RedirectResponse:
+        return RedirectResponse(f"{PREFIX}/")
+
+    @app.get("/health")
+    def health() -> dict[str, Any]:
+        return {"ok": True}
+
+    return app
+
+
+def build_front(pool: LabWorkerPool, settings: Any = None) -> Any:
+    """The classroom front with the pool as its lab directory, and the relay routes."""
+    try:
+        from app.web.app import create_app
+    except ImportError:
+        app = bare_front()
+    else:
+        from dataclasses import replace
+
+        from app.web.settings import load_settings
+
+        app = create_app(replace(settings or load_settings(), labs=ClusterLabs(pool)))
+    mount_relay(app, pool)
+    return app
+
+
+def serve_cluster(
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    workers: int | None = None,
+    settings: Any = None,
+    *,
+    ready: threading.Event | None = None,
+) -> int:
+    """Start the pool, then the front on ``host:port``; stop both on Ctrl-C / SIGTERM."""
+    import uvicorn
+
+    token = os.environ.get("MOTIONLAB_CLUSTER_TOKEN", "")
+    pool = LabWorkerPool(workers, token=token).start()
+    try:
+        app = build_front(pool, settings)
+        shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+        print(
+            f"motionlab serve: open http://{shown}:{port}/ ({len(pool.live())} lab workers"
+            f"{', remote workers may register' if token else ''}; Ctrl-C to stop)",
+            file=sys.stderr,
+            flush=True,
+        )
+        config = uvicorn.Config(
+            app, host=host, port=port, log_level="warning", ws_max_size=MAX_MESSAGE + 1024
+        )
+        server = uvicorn.Server(config)
+        if ready is not None:
+            threading.Thread(target=_signal_ready, args=(server, ready), daemon=True).start()
+        server.run()
+    finally:
+        pool.stop()
+    return 0
+
+
+def _signal_ready(server: Any, ready: threading.Event) -> None:
+    while not server.started and not server.should_exit:
+        threading.Event().wait(0.05)
+    ready.set()

@@ -1,0 +1,389 @@
+"""``motionlab lab-worker``: one lab process of a classroom, with a small control endpoint.
+
+The worker is a :class:`app.lab.server.LabServer` (viser on ``--port``) that also knows
+*seats*: the front names each browser tab it relays with ``?seat=ID`` in the websocket address.
+The control endpoint (HTTP, JSON, on ``--control-port``) is what the front's pool talks to:
+
+* ``GET /status`` — load and state: pid, sessions, running sessions, CPU (% of one core since
+  the last call), RSS, and the share code of every seat's lab state (the pool keeps the last
+  one, so a tab whose worker dies comes back in its last configuration);
+* ``POST /visibility`` ``{"seat": ID, "hidden": true|false}`` — a hidden tab's run is held (the
+  session pauses and sends no frames); shown again, it resumes where it was;
+* ``POST /broadcast`` ``{"state": {...}}`` — "follow me": every open tab loads the state;
+* ``GET /health``.
+
+With ``--token`` (or ``MOTIONLAB_CLUSTER_TOKEN``) every request needs the header
+``X-Motionlab-Token``. A tab reconnected after a worker died carries ``restored=1`` and is told
+so. The worker prints one line when it is ready::
+
+    motionlab lab-worker NAME ready: lab ws://HOST:PORT control http://HOST:CPORT pid PID
+"""
+
+from __future__ import annotations
+
+import argparse
+import hmac
+import json
+import os
+import re
+import signal
+import sys
+import threading
+import time
+import urllib.parse
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any
+
+from app.lab.server import LabServer
+from app.lab.session import LabSession
+from app.lab.share import encode_state
+
+SEAT_RE = re.compile(r"^[A-Za-z0-9._-]{1,80}$")
+MAX_BODY = 1 << 20  # bytes: a lab state is a few kB
+TOKEN_HEADER = "X-Motionlab-Token"
+RESTORED_NOTICE = (
+    "Your lab's server process stopped and was replaced: this is your last configuration, "
+    "started again from t = 0."
+)
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def proc_cpu_seconds(pid: int | str = "self") -> float:
+    """User + system CPU time of a process so far (Linux /proc), s."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def proc_rss_mb(pid: int | str = "self") -> float:
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def query_of(path: str) -> dict[str, str]:
+    """The first value of each parameter in a request path's query."""
+    q = urllib.parse.parse_qs(urllib.parse.urlsplit(path).query)
+    return {k: v[0] for k, v in q.items() if v}
+
+
+class WorkerLab(LabServer):
+    """A lab server that maps seats to tabs, holds hidden tabs and reports its load."""
+
+    def __init__(
+        self, host: str = "127.0.0.1", port: int = 0, *, name: str = "", submit_url: str = ""
+    ) -> None:
+        self.name = name or f"w{os.getpid()}"
+        self.seats: dict[str, int] = {}  # seat → viser client id
+        self.seat_of: dict[int, str] = {}
+        self.held: set[int] = set()  # clients whose run was paused because the tab was hidden
+        self._cpu_mark = (time.monotonic(), proc_cpu_seconds())
+        super().__init__(host, port, submit_url=submit_url)
+
+    # -- connections ---------------------------------------------------------------------
+    def _headers(self, client: Any) -> Any:
+        conns = getattr(self.viser._websock_server, "_live_connections", {})
+        req = getattr(conns.get(client.client_id), "request", None)
+        return getattr(req, "headers", None)
+
+    def _request(self, client: Any) -> tuple[str, str]:
+        """As the LabServer's, but a relayed tab's share links use the front's address (the
+        relay sends the browser's Host as X-Forwarded-Host and its path as X-Forwarded-Prefix)."""
+        path, host = super()._request(client)
+        headers = self._headers(client)
+        if headers is not None and headers.get("X-Forwarded-Host"):
+            prefix = str(headers.get("X-Forwarded-Prefix", "")).rstrip("/")
+            host = str(headers["X-Forwarded-Host"]) + prefix
+        return path, host
+
+    def _connect(self, client: Any) -> None:
+        super()._connect(client)
+        path, _ = self._request(client)
+        q = query_of(path)
+        seat = q.get("seat", "")
+        with self._lock:
+            view = self.views.get(client.client_id)
+            if SEAT_RE.match(seat):
+                self.seats[seat] = client.client_id
+                self.seat_of[client.client_id] = seat
+        if view is not None and q.get("restored") == "1":
+            view.session.notice = RESTORED_NOTICE
+
+    def _disconnect(self, client: Any) -> None:
+        with self._lock:
+            seat = self.seat_of.pop(client.client_id, None)
+            if seat is not None and self.seats.get(seat) == client.client_id:
+                del self.seats[seat]
+            self.held.discard(client.client_id)
+        super()._disconnect(client)
+
+    # -- what the control endpoint does ----------------------------------------------------
+    def _session(self, seat: str) -> tuple[int, LabSession] | None:
+        with self._lock:
+            cid = self.seats.get(seat)
+            view = self.views.get(cid) if cid is not None else None
+        session = getattr(view, "session", None)
+        return None if cid is None or session is None else (cid, session)
+
+    def set_hidden(self, seat: str, hidden: bool) -> bool:
+        """Hold the run of a hidden tab (pause), resume it when shown; False: no such seat."""
+        found = self._session(seat)
+        if found is None:
+            return False
+        cid, s = found
+        if hidden and not s.paused:
+            with self._lock:
+                self.held.add(cid)
+            s.pause()
+        elif not hidden and cid in self.held:
+            with self._lock:
+                self.held.discard(cid)
+            if not s.finished:
+                s.resume()
+        return True
+
+    def broadcast(self, state: dict[str, Any]) -> int:
+        """Open ``state`` in every tab of this worker (validated first: a bad state raises)."""
+        own = getattr(super(), "broadcast_state", None)
+        if own is not None:
+            return int(own(state))
+        LabSession._validated(state)
+        n = 0
+        for s in self.sessions():
+            if s is not None:
+                s.load_state(state)
+                n += 1
+        return n
+
+    def status(self) -> dict[str, Any]:
+        now, cpu = time.monotonic(), proc_cpu_seconds()
+        t0, c0 = self._cpu_mark
+        self._cpu_mark = (now, cpu)
+        with self._lock:
+            items = list(self.views.items())
+            seat_of = dict(self.seat_of)
+            held = len(self.held)
+        seats: dict[str, str] = {}
+        running = 0
+        for cid, view in items:
+            s = getattr(view, "session", None)
+            if s is None:
+                continue
+            running += s.status == "running"
+            if cid in seat_of:
+                state = s.snapshot()
+                room = getattr(getattr(view, "classroom", None), "room", None)
+                if room:  # the front's student/assignment/ticket: kept across a restore
+                    state["classroom"] = dict(room)
+                seats[seat_of[cid]] = encode_state(state)
+        students = getattr(self, "classroom_students", None)
+        return {
+            "name": self.name,
+            "pid": os.getpid(),
+            "port": self.port,
+            "sessions": len(items),
+            "running": running,
+            "held": held,
+            "opened": self.opened,
+            "closed": self.closed,
+            "cpu_percent": 100.0 * (cpu - c0) / max(now - t0, 1e-6),
+            "cpu_seconds": cpu,
+            "rss_mb": proc_rss_mb(),
+            "seats": seats,
+            "students": sorted(students()) if callable(students) else [],
+        }
+
+
+class ControlServer(ThreadingHTTPServer):
+    """The worker's control endpoint (see the module docstring)."""
+
+    daemon_threads = True
+
+    def __init__(self, address: tuple[str, int], lab: WorkerLab, token: str = "") -> None:
+        self.lab, self.token = lab, token
+        super().__init__(address, _Handler)
+
+    @property
+    def url(self) -> str:
+        host, port = self.server_address[:2]
+        shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
+        return f"http://{shown}:{port}"
+
+
+class _Handler(BaseHTTPRequestHandler):
+    server: ControlServer
+
+    def log_message(self, format: str, *args: Any) -> None:  # quiet
+        pass
+
+    def _reply(self, code: int, body: dict[str, Any]) -> None:
+        data = json.dumps(body).encode()
+        self.send_response(code)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(data)))
+        self.end_headers()
+        self.wfile.write(data)
+
+    def _allowed(self) -> bool:
+        want = self.server.token
+        if want and not hmac.compare_digest(self.headers.get(TOKEN_HEADER, ""), want):
+            self._reply(403, {"error": f"this worker needs the cluster token ({TOKEN_HEADER})"})
+            return False
+        return True
+
+    def do_GET(self) -> None:
+        if not self._allowed():
+            return
+        if self.path == "/health":
+            self._reply(200, {"ok": True, "name": self.server.lab.name})
+        elif self.path == "/status":
+            self._reply(200, self.server.lab.status())
+        else:
+            self._reply(404, {"error": "GET /status or /health"})
+
+    def do_POST(self) -> None:
+        if not self._allowed():
+            return
+        try:
+            n = int(self.headers.get("Content-Length", "0"))
+        except ValueError:
+            n = -1
+        if not 0 <= n <= MAX_BODY:
+            self._reply(413, {"error": f"a JSON body of at most {MAX_BODY} bytes"})
+            return
+        try:
+            body = json.loads(self.rfile.read(n) or b"{}")
+            if not isinstance(body, dict):
+                raise ValueError("expected a JSON object")
+        except ValueError as ex:
+            self._reply(400, {"error": f"the body is not a JSON object: {ex}"})
+            return
+        lab = self.server.lab
+        try:
+            if self.path == "/visibility":
+                seat, hidden = body.get("seat"), body.get("hidden")
+                if not isinstance(seat, str) or not isinstance(hidden, bool):
+                    raise ValueError('expected {"seat": "...", "hidden": true|false}')
+                self._reply(200, {"found": lab.set_hidden(seat, hidden)})
+            elif self.path == "/broadcast":
+                if not isinstance(body.get("state"), dict):
+                    raise ValueError('expected {"state": {...a lab state...}}')
+                self._reply(200, {"opened": lab.broadcast(body["state"])})
+            else:
+                self._reply(404, {"error": "POST /visibility or /broadcast"})
+        except ValueError as ex:
+            self._reply(400, {"error": str(ex)})
+
+
+def die_with_parent() -> None:
+    """SIGKILL this worker when the front that started it dies (Linux)."""
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def run_worker(
+    host: str = "127.0.0.1",
+    port: int = 0,
+    control_port: int = 0,
+    *,
+    name: str = "",
+    token: str = "",
+    register: str = "",
+    advertise: str = "",
+    submit_url: str = "",
+    with_parent: bool = False,
+) -> int:
+    """Serve until SIGTERM/SIGINT. ``register``: the front's URL to announce this worker to
+    (a remote worker; ``advertise`` is the host name the front reaches it at)."""
+    if with_parent:
+        die_with_parent()
+    lab = WorkerLab(host, port, name=name, submit_url=submit_url)
+    ctl = ControlServer((host, control_port), lab, token)
+    threading.Thread(target=ctl.serve_forever, name="lab-worker-control", daemon=True).start()
+    shown = advertise or ("127.0.0.1" if host in ("0.0.0.0", "") else host)
+    lab_url = f"ws://{shown}:{lab.port}"
+    control_url = f"http://{shown}:{ctl.server_address[1]}"
+    stop = threading.Event()
+    beat = None
+    if register:
+        from app.cluster.remote import Heartbeat
+
+        beat = Heartbeat(register, token, lab.name, lab_url, control_url)
+        beat.start()
+    print(
+        f"motionlab lab-worker {lab.name} ready: lab {lab_url} control {control_url} "
+        f"pid {os.getpid()}",
+        flush=True,
+    )
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(1.0):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if beat is not None:
+            beat.stop()
+        ctl.shutdown()
+        lab.stop()
+    return 0
+
+
+def add_command(sub: Any) -> None:
+    """``motionlab lab-worker`` in the CLI."""
+    w = sub.add_parser("lab-worker", help="one lab worker process of a classroom (see serve)")
+    w.add_argument("--host", default="127.0.0.1", help="bind address (0.0.0.0: all)")
+    w.add_argument("--port", type=int, default=0, help="the lab's websocket port (0: any)")
+    w.add_argument("--control-port", type=int, default=0, help="the control endpoint's port")
+    w.add_argument("--name", default="", help="the worker's name in the front's status")
+    w.add_argument(
+        "--token",
+        default=os.environ.get("MOTIONLAB_CLUSTER_TOKEN", ""),
+        help="shared secret with the front (default: $MOTIONLAB_CLUSTER_TOKEN)",
+    )
+    w.add_argument("--register", default="", metavar="URL", help="the front to register with")
+    w.add_argument("--advertise", default="", metavar="HOST", help="this host as the front sees it")
+    w.add_argument(
+        "--submit-url", default="", metavar="URL", help="the front's POST /api/lab/submit"
+    )
+    w.add_argument("--with-parent", action="store_true", help=argparse.SUPPRESS)
+    w.set_defaults(fn=_cmd)
+
+
+def _cmd(args: Any) -> int:
+    if args.register and not args.token:
+        raise ValueError(
+            "--register needs --token (or MOTIONLAB_CLUSTER_TOKEN): the same secret the front "
+            "was started with, so that only your workers can join"
+        )
+    return run_worker(
+        args.host,
+        args.port,
+        args.control_port,
+        name=args.name,
+        token=args.token,
+        register=args.register,
+        advertise=args.advertise,
+        submit_url=args.submit_url,
+        with_parent=args.with_parent,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m app.cluster.worker ...`` (how the pool starts its workers)."""
+    p = argparse.ArgumentParser(prog="python -m app.cluster.worker")
+    add_command(p.add_subparsers(dest="command", required=True))
+    args = p.parse_args(["lab-worker", *(sys.argv[1:] if argv is None else argv)])
+    return int(args.fn(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
