@@ -490,6 +490,13 @@ class Store:
             ).scalar()
         return None if v is None else bytes(v)
 
+    def plot_names(self, sub_id: int) -> set[str]:
+        with self.engine.connect() as c:
+            rows = c.execute(
+                sa.select(plots.c.scenario).where(plots.c.submission_id == sub_id)
+            ).all()
+        return {str(r[0]) for r in rows}
+
     def grades(self) -> list[dict[str, Any]]:
         """One row per (student, assignment) with a graded submission: attempts, the latest
         score and the best score (and their submission ids)."""

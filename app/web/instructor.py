@@ -232,9 +232,9 @@ def grades_csv(request: Request, assignment: str | None = None) -> Response:
                 g["student_id"],
                 g["assignment_id"],
                 g["attempts"],
-                f"{g['latest']:g}",
-                f"{g['best']:g}",
-                f"{g['max_score']:g}",
+                f"{g['latest']:.12g}",
+                f"{g['best']:.12g}",
+                f"{g['max_score']:.12g}",
                 g["best_id"],
                 when(g["latest_at"]),
             ]

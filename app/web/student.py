@@ -330,6 +330,11 @@ def submission_page(request: Request, sub_id: int) -> str:
         view = _instructor_view(result)
     else:
         view = student_view(a, result)
+        for run in view["runs"]:  # plots are stored apart: shown at level "full" ("output")
+            run["plot_png"] = "output" in run
+    have = r.store.plot_names(sub_id)
+    for run in view["runs"]:
+        run["plot_png"] = bool(run.get("plot_png")) and run["scenario"] in have
     body = head + _result_html(sub_id, a, view, v) + _body(v, row)
     return page(f"Submission #{sub_id}", body, v)
 

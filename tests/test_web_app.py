@@ -1,0 +1,430 @@
+"""The classroom front through FastAPI's TestClient: joining, signing in, access control both
+ways (pages, direct URLs, plots, the CSV export), submissions by upload and from the lab's
+ticket, background grading, what a student sees, creating an assignment from a file, progress,
+settings and the pieces of the dashboard.
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import io
+import re
+import time
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.web.app import create_app
+from app.web.auth import TicketError, make_ticket, read_ticket
+from app.web.html import histogram_counts
+from app.web.settings import Settings, SettingsError, check_password, hash_password, load_settings
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A quick assignment: 1 s runs on the two-link arm, one public and one hidden scenario.
+QUICK = """
+id = "quick"
+title = "Quick computed torque"
+statement = "Pick $\\\\omega$ and $\\\\zeta$ ($K_P = \\\\omega^2$)."
+allowed_controllers = ["computed_torque"]
+max_attempts = 3
+[submission]
+kind = "gains"
+settable = ["omega", "zeta"]
+fixed = { gain_form = "omega_zeta" }
+[[scenarios]]
+name = "swing"
+title = "Public swing"
+public = true
+scenario = "05_planar2_computed_torque_payload"
+[scenarios.overrides]
+duration = 1.0
+[[scenarios]]
+name = "secret"
+title = "The hidden heavy swing"
+public = false
+scenario = "05_planar2_computed_torque_payload"
+[scenarios.overrides]
+duration = 1.0
+payload = { true = { mass = 3.5 } }
+[[criteria]]
+name = "tracking"
+metric = "rms_error"
+max = 0.05
+zero_at = 0.5
+points = 4
+[[criteria]]
+name = "stays stable"
+check = "no_divergence"
+points = 1
+[visibility]
+before_deadline = { public = "full", hidden = "score" }
+"""
+GAINS = b'controller = "computed_torque"\n[params]\nomega = 12.0\nzeta = 1.0\n'
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    d = tmp_path_factory.mktemp("web")
+    (d / "quick.toml").write_text(QUICK)
+    s = Settings(
+        database=str(d / "db" / "motionlab.db"),
+        data_dir=d / "data",
+        classes=(("ROBOT-1", "Robot control"), ("OTHER", "")),
+        assignments=(d / "quick.toml",),
+    ).with_instructor("ada", "s3cret")
+    application = create_app(s)
+    with TestClient(application):  # runs the lifespan: the grading pool starts
+        yield application
+
+
+def txt(r) -> str:
+    return html.unescape(r.text)
+
+
+def client(app) -> TestClient:
+    return TestClient(app)
+
+
+def join(app, name: str, code: str = "ROBOT-1") -> TestClient:
+    c = client(app)
+    r = c.post("/join", data={"code": code, "name": name})
+    assert r.status_code == 200, r.text
+    c.resume = re.search(r'class="resume">(\w+)<', r.text).group(1)  # type: ignore[attr-defined]
+    return c
+
+
+def instructor(app) -> TestClient:
+    c = client(app)
+    r = c.post("/signin", data={"user": "ada", "password": "s3cret"}, follow_redirects=False)
+    assert r.status_code == 303 and r.headers["location"] == "/instructor"
+    return c
+
+
+def upload(c: TestClient, data: bytes = GAINS, name: str = "gains.toml", aid: str = "quick"):
+    return c.post(
+        f"/assignments/{aid}/submit", files={"file": (name, data)}, follow_redirects=False
+    )
+
+
+def graded(app, sub_id: int, timeout: float = 90.0) -> dict:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        row = app.state.room.store.submission(sub_id)
+        if row["status"] not in ("queued", "grading"):
+            return row
+        time.sleep(0.05)
+    raise TimeoutError(f"submission {sub_id} not graded in {timeout} s")
+
+
+# --------------------------------------------------------------------------- joining, signing in
+
+
+def test_join_with_a_code_sets_a_session_and_a_resume_code_signs_in_again(app):
+    c = join(app, "Ana")
+    assert "Welcome, Ana" in c.get("/").text
+    # the same name without the resume code is refused, with it accepted
+    r = client(app).post("/join", data={"code": "robot-1", "name": "Ana"})
+    assert r.status_code == 400 and "taken in this class" in txt(r)
+    other = client(app)
+    r = other.post("/join", data={"code": "ROBOT-1", "name": "Ana", "resume": c.resume})
+    assert r.status_code == 200 and "Welcome back" in txt(r)
+    assert "Welcome, Ana" in other.get("/").text
+    r = client(app).post("/join", data={"code": "NOPE", "name": "Ben"})
+    assert r.status_code == 400 and "no class with the code 'NOPE'" in txt(r)
+
+
+def test_instructor_sign_in_needs_the_password(app):
+    r = client(app).post("/signin", data={"user": "ada", "password": "wrong"})
+    assert r.status_code == 401 and "wrong user name or password" in txt(r)
+    c = instructor(app)
+    assert c.get("/instructor").status_code == 200
+    c.post("/signout")
+    assert c.get("/instructor").status_code == 401
+
+
+def test_passwords_are_stored_hashed():
+    h = hash_password("pw", iterations=1000)
+    assert h.startswith("pbkdf2_sha256$1000$") and "pw" not in h.split("$", 2)[2]
+    assert check_password("pw", h) and not check_password("pW", h)
+    assert not check_password("pw", "plain")
+
+
+# --------------------------------------------------------------------------- access control
+
+
+INSTRUCTOR_URLS = [
+    "/instructor",
+    "/instructor/grades.csv",
+    "/instructor/grades.csv?assignment=quick",
+]
+
+
+@pytest.mark.parametrize("url", INSTRUCTOR_URLS)
+def test_instructor_pages_need_instructor_rights(app, url):
+    assert client(app).get(url).status_code == 401  # nobody signed in
+    r = join(app, f"Nosy {len(url)}").get(url)  # a student
+    assert r.status_code == 403 and "instructor rights" in txt(r)
+    assert instructor(app).get(url).status_code == 200
+
+
+def test_instructor_actions_need_instructor_rights(app):
+    s = join(app, "Mallory")
+    posts = [
+        ("/instructor/follow", {"data": {"choice": "x"}}),
+        ("/instructor/classes", {"data": {"code": "EVIL"}}),
+        ("/instructor/assignments", {"files": {"file": ("a.toml", QUICK.encode())}}),
+    ]
+    for url, kw in posts:
+        assert s.post(url, **kw).status_code == 403, url
+        assert client(app).post(url, **kw).status_code == 401, url
+    assert app.state.room.store.class_("EVIL") is None
+
+
+def test_students_see_only_their_own_submissions(app):
+    a, b = join(app, "Owner"), join(app, "Other")
+    r = upload(a)
+    assert r.status_code == 303
+    sid = int(r.headers["location"].rsplit("/", 1)[1])
+    graded(app, sid)
+    assert a.get(f"/submissions/{sid}").status_code == 200
+    assert b.get(f"/submissions/{sid}").status_code == 404  # not "forbidden": not even there
+    assert b.get(f"/submissions/{sid}/plot/swing.png").status_code == 404
+    assert client(app).get(f"/submissions/{sid}").status_code == 401
+    assert f"#{sid}" in a.get("/submissions").text and f"#{sid}" not in b.get("/submissions").text
+    assert instructor(app).get(f"/submissions/{sid}").status_code == 200
+
+
+def test_hidden_assignment_files_are_not_served(app):
+    c = client(app)
+    assert c.get("/static/assignments/01_computed_torque_payload.toml").status_code == 404
+    assert c.get("/static/css/web.css").status_code == 200
+    assert c.get("/static/lessons/lessons.js").status_code == 200
+
+
+# --------------------------------------------------------------------------- submitting, grading
+
+
+def test_an_upload_is_graded_in_the_background_and_the_student_sees_the_allowed_part(app):
+    c = join(app, "Grace")
+    page = c.get("/assignments/quick").text
+    assert "Public swing" in page
+    # the hidden scenario's title is shown (level "score"), never its contents: every lab
+    # state on the page is a public scenario
+    from app.lab.share import decode_state
+
+    codes = re.findall(r"lab=(ml1\.[A-Za-z0-9_\-]+)", page)
+    masses = {decode_state(k)["scenario"]["payload"]["true"]["mass"] for k in codes}
+    assert codes and 3.5 not in masses
+    assert "<math" in page  # the statement's math is rendered (MathML)
+    r = upload(c)
+    sid = int(r.headers["location"].rsplit("/", 1)[1])
+    assert app.state.room.store.submission(sid)["status"] in ("queued", "grading", "graded")
+    row = graded(app, sid)
+    assert row["status"] == "graded" and row["max_score"] == 10.0
+    html = c.get(f"/submissions/{sid}").text
+    assert "Public swing (public)" in html and "/plot/swing.png" in html
+    assert "/plot/secret.png" not in html  # hidden scenario: score only, no plot
+    png = c.get(f"/submissions/{sid}/plot/swing.png")
+    assert png.status_code == 200 and png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert c.get(f"/submissions/{sid}/plot/secret.png").status_code == 404
+    # the instructor sees the hidden run with its plot
+    full = instructor(app).get(f"/submissions/{sid}").text
+    assert "hidden" in full and "/plot/secret.png" in full
+
+
+def test_a_bad_upload_is_refused_with_the_reason_and_uses_no_attempt(app):
+    c = join(app, "Bad")
+    bad = b'controller = "computed_torque"\n[params]\nK_P = 5.0\n'
+    r = upload(c, bad)
+    assert r.status_code == 400 and "K_P" in txt(r) and "you may set: omega, zeta" in txt(r)
+    r = upload(c, b"print('hi')", "x.py")
+    assert r.status_code == 400 and "this assignment takes gains" in txt(r)
+    r = upload(c, b"\xff\xfe", "g.toml")
+    assert r.status_code == 400 and "not UTF-8" in txt(r)
+    st = [s for s in app.state.room.store.students() if s["name"] == "Bad"][0]
+    assert app.state.room.store.attempts(st["id"], "quick") == 0
+    assert app.state.room.store.submissions(student_id=st["id"]) == []
+
+
+def test_the_attempt_limit_is_enforced(app):
+    c = join(app, "Tries")
+    ids = [int(upload(c).headers["location"].rsplit("/", 1)[1]) for _ in range(3)]
+    r = upload(c)
+    assert r.status_code == 400 and "all 3 attempts are used" in txt(r)
+    for i in ids:
+        graded(app, i)
+
+
+def test_the_lab_ticket_submits_for_its_student_only(app):
+    c = join(app, "Lab user")
+    room = app.state.room
+    st = [s for s in room.store.students() if s["name"] == "Lab user"][0]
+    page = c.get("/assignments/quick").text
+    assert "data-lab-url=" in page and "ml1." in page  # the lab opens with a state code
+    ticket = make_ticket(room.secret, st["id"], "quick")
+    payload = {"ticket": ticket, "controller": "computed_torque", "params": {"omega": 10.0}}
+    r = client(app).post("/api/lab/submit", json=payload)
+    assert r.status_code == 200 and r.json()["ok"], r.text
+    sid = r.json()["id"]
+    row = graded(app, sid)
+    assert row["student_id"] == st["id"] and row["origin"] == "lab"
+    forged = ticket[:-3] + ("AAA" if not ticket.endswith("AAA") else "BBB")
+    r = client(app).post("/api/lab/submit", json={**payload, "ticket": forged})
+    assert r.status_code == 403 and "not signed by this server" in r.json()["error"]
+    r = client(app).post("/api/lab/submit", json={**payload, "controller": "pd"})
+    assert r.status_code == 400 and "not allowed" in r.json()["error"]
+
+
+def test_tickets_expire_and_name_their_student():
+    t = make_ticket("k", 7, "hw1", now=1000.0)
+    assert read_ticket("k", t, now=1000.0) == (7, "hw1")
+    with pytest.raises(TicketError, match="expired"):
+        read_ticket("k", t, now=1000.0 + 13 * 3600)
+    with pytest.raises(TicketError, match="not signed"):
+        read_ticket("other key", t, now=1000.0)
+    with pytest.raises(TicketError, match="STUDENT:ASSIGNMENT"):
+        read_ticket("k", "junk")
+
+
+# --------------------------------------------------------------------------- instructor tools
+
+
+def test_create_an_assignment_from_a_file_shows_the_check_messages(app):
+    c = instructor(app)
+    bad = QUICK.replace('id = "quick"', 'id = "broken"').replace("max = 0.05", 'max = "low"')
+    r = c.post("/instructor/assignments", files={"file": ("broken.toml", bad.encode())})
+    assert r.status_code == 400 and "criteria[0].max" in txt(r)
+    good = QUICK.replace('id = "quick"', 'id = "second"')
+    r = c.post("/instructor/assignments", files={"file": ("second.toml", good.encode())})
+    assert (
+        r.status_code == 200
+        and "2 scenario(s) (1 hidden)" in txt(r)
+        and "warning: no deadline" in txt(r)
+    )
+    assert "second" in [a.id for a in app.state.room.assignment_list()]
+    assert client(app).get("/assignments/second").status_code == 200
+
+
+def test_dashboard_shows_grades_histogram_and_the_csv_export(app):
+    c = join(app, "Csv student")
+    ids = [
+        int(upload(c, GAINS.replace(b"12.0", w)).headers["location"].rsplit("/", 1)[1])
+        for w in (b"3.0", b"12.0")
+    ]
+    rows = [graded(app, i) for i in ids]
+    dash = instructor(app).get("/instructor").text
+    assert "Csv student" in dash and 'class="histogram"' in dash and "Connected now" in dash
+    text = instructor(app).get("/instructor/grades.csv?assignment=quick").text
+    table = list(csv.DictReader(io.StringIO(text)))
+    mine = [t for t in table if t["student"] == "Csv student"]
+    assert len(mine) == 1
+    assert float(mine[0]["latest_score"]) == pytest.approx(rows[1]["score"], rel=1e-9)
+    assert float(mine[0]["best_score"]) == pytest.approx(max(r["score"] for r in rows), rel=1e-9)
+    assert mine[0]["attempts"] == "2" and mine[0]["max_score"] == "10"
+
+
+def test_histogram_bins_scores_in_tenths():
+    assert histogram_counts([0.0, 0.05, 0.1, 0.95, 1.0, float("nan")]) == [
+        2,
+        1,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        2,
+    ]
+
+
+def test_connected_now_lists_students_seen_recently(app):
+    c = join(app, "Present")
+    assert c.post("/api/heartbeat").status_code == 204
+    names = [s["name"] for s in app.state.room.connected()]
+    assert "Present" in names
+    st = [s for s in app.state.room.store.students() if s["name"] == "Present"][0]
+    app.state.room.store.touch(st["id"], time.time() - 3600)
+    assert "Present" not in [s["name"] for s in app.state.room.connected()]
+
+
+def test_follow_me_without_a_lab_reaches_no_one_and_a_bad_code_is_explained(app):
+    c = instructor(app)
+    r = c.post("/instructor/follow", data={"code": "nonsense"})
+    assert r.status_code == 400 and "starts with 'ml1.'" in txt(r)
+    r = c.post(
+        "/instructor/follow",
+        data={"choice": "lesson:01_pd_gravity_offset:offset"},
+        follow_redirects=False,
+    )
+    assert r.status_code == 303 and "sent=0" in r.headers["location"]
+
+
+# --------------------------------------------------------------------------- lessons, progress
+
+
+def test_lessons_are_served_with_lab_links_that_name_the_student(app):
+    from app.lab.share import code_from_request_path, decode_state
+
+    c = join(app, "Reader")
+    page = c.get("/lessons/01_pd_gravity_offset").text
+    assert 'data-progress-url="/api/progress"' in page and "<math" in page
+    url = re.search(r'data-lab-url="([^"]+)"', page).group(1).replace("&amp;", "&")
+    code = code_from_request_path("/" + url.split("websocket=", 1)[1].split("/", 3)[3])
+    st = [s for s in app.state.room.store.students() if s["name"] == "Reader"][0]
+    assert decode_state(code)["classroom"] == {"student": st["id"]}
+    assert client(app).get("/lessons/").status_code == 200
+    assert client(app).get("/lessons/99_nothing").status_code == 404
+
+
+def test_progress_is_kept_per_student(app):
+    a, b = join(app, "Prog A"), join(app, "Prog B")
+    ev = {"kind": "answered", "lesson": "01_pd_gravity_offset", "id": "quarter", "prediction": "¼"}
+    assert (
+        a.post(
+            "/api/progress", json={"kind": "opened", "lesson": "01_pd_gravity_offset"}
+        ).status_code
+        == 204
+    )
+    assert a.post("/api/progress", json=ev).status_code == 204
+    assert a.post("/api/progress", json={"kind": "hack", "lesson": "x"}).status_code == 422
+    assert client(app).post("/api/progress", json=ev).status_code == 401
+    pa, pb = a.get("/api/progress").json(), b.get("/api/progress").json()
+    assert "01_pd_gravity_offset" in pa["opened"]
+    assert pa["answered"]["01_pd_gravity_offset/quarter"]["prediction"] == "¼"
+    assert pb == {"opened": {}, "presets": {}, "answered": {}}
+
+
+def test_health(app):
+    r = client(app).get("/health")
+    assert r.status_code == 200 and r.json()["database"] == "ok" and r.json()["assignments"] >= 1
+
+
+# --------------------------------------------------------------------------- settings
+
+
+def test_settings_from_a_file_and_the_environment(tmp_path):
+    f = tmp_path / "classroom.toml"
+    f.write_text(
+        'database = "x/db.sqlite"\nassignments = ["a"]\n[instructors]\nada = "pw"\n'
+        '[[classes]]\ncode = "C1"\ntitle = "One"\n'
+    )
+    s = load_settings(
+        f, environ={"MOTIONLAB_INSTRUCTORS": "bob:pw2", "MOTIONLAB_CLASS_CODES": "C2"}
+    )
+    assert s.database == str(tmp_path / "x" / "db.sqlite")
+    assert check_password("pw", s.instructors["ada"]) and check_password(
+        "pw2", s.instructors["bob"]
+    )
+    assert s.classes == (("C1", "One"), ("C2", ""))
+    assert s.assignments == (tmp_path / "a",)
+    url = load_settings(None, environ={"MOTIONLAB_DATABASE": "postgresql+psycopg://u@h/db"})
+    assert url.database == "postgresql+psycopg://u@h/db"
+    f.write_text("databse = 'typo'\n")
+    with pytest.raises(SettingsError, match="unknown setting.*databse"):
+        load_settings(f, environ={})
+    with pytest.raises(SettingsError, match="user:password"):
+        load_settings(None, environ={"MOTIONLAB_INSTRUCTORS": "nopassword"})
