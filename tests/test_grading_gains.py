@@ -81,6 +81,15 @@ def test_partial_credit_and_torque_limits(a1) -> None:
     lim = {t.scenario: t for t in hot.tests if t.criterion == "torque within limits"}
     assert not lim["swing"].passed and lim["swing"].value > 1.0
     assert "% of its joint's limit" in lim["swing"].message
+    # Clipping at the limits does not hide a law that asks for too much: τ_cmd is judged.
+    import dataclasses
+
+    swing = a1.scenarios[0]
+    clipped = swing.scenario.replace(limits={"torque": "clip", "scale": 3.0})
+    b = dataclasses.replace(a1, scenarios=(dataclasses.replace(swing, scenario=clipped),))
+    run = grade(b, GainsSubmission({"omega": 120.0}), plots=False)
+    assert run.run("swing").metrics["saturated_fraction"] > 0
+    assert not next(t for t in run.tests if t.criterion == "torque within limits").passed
 
 
 def test_a_run_that_diverges_scores_zero(a1) -> None:
