@@ -94,7 +94,8 @@ class ClassroomHooks:
     def status(self, st: str) -> None:
         """Called with the session's status whenever the tab shows a new one."""
         with self._lock:
-            ended = self._last in RUNNING and st not in RUNNING
+            # "" → an end: the run ended before the hooks were attached (a very short run)
+            ended = self._last in ("", *RUNNING) and st not in RUNNING
             self._last = st
         if ended:
             self.finished_runs += 1
