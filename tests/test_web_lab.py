@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -20,7 +19,6 @@ from app.lab.server import LabServer
 from app.lab.share import decode_state, encode_state
 from app.lab.wsclient import ClientPool, wait_until
 from app.web.app import create_app
-from app.web.auth import make_ticket
 from app.web.labs import InProcessLab, RemoteLab, lab_link
 from app.web.settings import Settings
 
