@@ -168,7 +168,10 @@ def assignment_page(request: Request, aid: str) -> str:
     mine = ""
     if v.is_student:
         subs = r.store.submissions(student_id=v.student_id, assignment_id=a.id)
-        mine = "<h2>Your submissions</h2>" + _sub_table(subs, empty="None yet.")
+        mine = (
+            '<h2>Your submissions</h2><div id="lab-submissions" aria-live="polite"></div>'
+            + _sub_table(subs, empty="None yet.")
+        )
     text = (
         f"<h1>{escape(a.title)}</h1>{field_list(facts)}"
         f'<section class="statement">{render_markdown(a.statement, source=f"assignment {a.id}")}'
@@ -182,15 +185,9 @@ def assignment_page(request: Request, aid: str) -> str:
         + mine
     )
     body = f'<div class="lesson-layout"><div class="lesson-text">{text}</div>{lab_panel()}</div>'
-    pending = v.is_student and "◷" in mine
-    return page(
-        a.title,
-        body,
-        v,
-        wide=True,
-        scripts=["/static/lessons/lessons.js"],
-        refresh=3 if pending else None,
-    )
+    # no auto-refresh here: it would restart the lab in the iframe (classroom.js polls the
+    # lab's submissions instead)
+    return page(a.title, body, v, wide=True, scripts=["/static/lessons/lessons.js"])
 
 
 @router.post("/assignments/{aid}/submit", response_model=None)
@@ -414,6 +411,23 @@ def _body(v: Viewer, row: dict[str, Any]) -> str:
     return (
         f"<h2>Submitted file {escape(row['filename'])}</h2>"
         f"<details><summary>Show the code</summary><pre>{escape(row['body'])}</pre></details>"
+    )
+
+
+@router.get("/api/submissions/{sub_id}")
+def submission_status(request: Request, sub_id: int) -> JSONResponse:
+    """Status and score of one's own submission (the assignment page polls it)."""
+    v, row = _owned(request, sub_id)
+    graded = row["status"] == "graded"
+    return JSONResponse(
+        {
+            "id": sub_id,
+            "status": row["status"],
+            "text": STATUS_TEXT.get(row["status"], row["status"]),
+            "score": row["score"] if graded else None,
+            "max_score": row["max_score"] if graded else None,
+            "url": f"/submissions/{sub_id}",
+        }
     )
 
 
