@@ -44,10 +44,17 @@ def when(t: float | None) -> str:
     return datetime.fromtimestamp(float(t), UTC).strftime("%Y-%m-%d %H:%M UTC")
 
 
+def pts(x: float | None) -> str:
+    """Points for people: two decimals at most (``2.16``, ``4``)."""
+    if x is None:
+        return "—"
+    return f"{x:.2f}".rstrip("0").rstrip(".")
+
+
 def score_text(score: float | None, max_score: float | None) -> str:
     if score is None:
         return "—"
-    return f"{score:g} / {max_score or 0:g}"
+    return f"{pts(score)} / {pts(max_score or 0.0)}"
 
 
 def _nav(viewer: Viewer) -> str:

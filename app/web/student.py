@@ -348,23 +348,23 @@ def _instructor_view(result: Any) -> dict[str, Any]:
 
 def _result_html(sub_id: int, a: Any, view: dict[str, Any], v: Viewer) -> str:
     out = [
-        f'<p class="score" data-score="{view["score"]:g}" data-max="{view["max_score"]:g}">'
-        f"Score: <strong>{view['score']:g} / {view['max_score']:g}</strong></p>",
-        f"<p>{escape(view.get('message', ''))}</p>",
+        f'<p class="score" data-score="{view["score"]:.12g}" data-max="{view["max_score"]:g}">'
+        f"Score: <strong>{score_text(view['score'], view['max_score'])}</strong></p>",
+        f"<p>{escape(view.get('message', '')) if view.get('hidden_tests') else ''}</p>",
     ]
     rows = []
     for t in view["tests"]:
         val = t.get("value")
         detail = ""
         if "threshold" in t:
-            shown = "—" if val is None else f"{val:.4g}"
-            detail = f"{shown} (pass: {t['threshold']}) {t.get('message', '')}"
+            shown = "" if val is None else f"{val:.4g} — "
+            detail = f"{shown}to pass: {t['threshold']}"
         rows.append(
             [
                 escape(t["name"]),
                 escape(t["scenario"]),
                 "✔ pass" if t["passed"] else "✘ fail",
-                f"{t['points']:g} / {t['max_points']:g}",
+                score_text(t["points"], t["max_points"]),
                 escape(detail),
             ]
         )
