@@ -62,6 +62,25 @@ points = 1
 [visibility]
 before_deadline = { public = "full", hidden = "score" }
 """
+OWN_LAW = """
+id = "ownlaw"
+title = "Own law"
+statement = "Write a controller."
+[submission]
+kind = "controller"
+[[scenarios]]
+name = "step"
+scenario = "02_planar2_pd_gravity_offset"
+[scenarios.overrides]
+duration = 0.3
+[[criteria]]
+name = "stays stable"
+check = "no_divergence"
+points = 1
+[limits]
+cpu_seconds = 2
+wall_seconds = 4
+"""
 GAINS = b'controller = "computed_torque"\n[params]\nomega = 12.0\nzeta = 1.0\n'
 
 
@@ -69,11 +88,12 @@ GAINS = b'controller = "computed_torque"\n[params]\nomega = 12.0\nzeta = 1.0\n'
 def app(tmp_path_factory):
     d = tmp_path_factory.mktemp("web")
     (d / "quick.toml").write_text(QUICK)
+    (d / "ownlaw.toml").write_text(OWN_LAW)
     s = Settings(
         database=str(d / "db" / "motionlab.db"),
         data_dir=d / "data",
         classes=(("ROBOT-1", "Robot control"), ("OTHER", "")),
-        assignments=(d / "quick.toml",),
+        assignments=(d / "quick.toml", d / "ownlaw.toml"),
     ).with_instructor("ada", "s3cret")
     application = create_app(s)
     with TestClient(application):  # runs the lifespan: the grading pool starts
@@ -247,6 +267,37 @@ def test_a_bad_upload_is_refused_with_the_reason_and_uses_no_attempt(app):
     st = [s for s in app.state.room.store.students() if s["name"] == "Bad"][0]
     assert app.state.room.store.attempts(st["id"], "quick") == 0
     assert app.state.room.store.submissions(student_id=st["id"]) == []
+
+
+def test_a_diverging_submission_is_graded_not_an_error(app):
+    c = join(app, "Stiff")
+    r = upload(c, GAINS.replace(b"12.0", b"3000.0"))
+    row = graded(app, int(r.headers["location"].rsplit("/", 1)[1]))
+    assert row["status"] == "graded", row["message"]
+    html_text = txt(c.get(f"/submissions/{row['id']}"))
+    assert "stays stable" in html_text and "✘ fail" in html_text
+
+
+@pytest.mark.parametrize(
+    "name, source, reason",
+    [
+        ("crash.py", "import os\nclass C:\n    pass\nos._exit(3)\n", "exit"),
+        ("spin.py", "class C:\n    pass\nwhile True:\n    pass\n", "time"),
+    ],
+)
+def test_a_controller_file_that_crashes_or_hangs_fails_and_the_server_keeps_serving(
+    app, name, source, reason
+):
+    c = join(app, f"Coder {name}")
+    r = upload(c, source.encode(), name, aid="ownlaw")
+    assert r.status_code == 303, txt(r)
+    sid = int(r.headers["location"].rsplit("/", 1)[1])
+    assert client(app).get("/health").status_code == 200  # while it is graded
+    row = graded(app, sid, timeout=120)
+    assert row["status"] in ("graded", "invalid") and not row["score"], row
+    page = txt(c.get(f"/submissions/{sid}"))
+    assert reason in page.lower(), page[page.find("<main") :][:3000]
+    assert client(app).get("/health").status_code == 200
 
 
 def test_the_attempt_limit_is_enforced(app):

@@ -47,11 +47,12 @@ def _warm() -> bool:
 
 def _grade_job(a: Any, sub: Any, private: list[str]) -> tuple[dict[str, Any], dict[str, bytes]]:
     """In a worker: grade and split the plots off the JSON result."""
+    from app.grading.formats import clean_json
     from app.grading.grader import grade
 
     result = grade(a, sub, plots=True, private_paths=private)
     pngs = {r.scenario: r.plot_png for r in result.runs if r.plot_png}
-    return result.to_dict(plots=False), pngs
+    return clean_json(result.to_dict(plots=False)), pngs  # NaN (a diverged run) → null
 
 
 class GradeQueue:
