@@ -134,7 +134,7 @@ def _open_lab_in_frame(world: World, pg, button) -> object:
     return world.newest_view()
 
 
-def test_1_a_student_joins_opens_a_lesson_and_runs_a_preset(world, student):
+def _student_joins_opens_a_lesson_and_runs_a_preset(world, student):
     pg = student
     pg.goto(world.url + "/")
     pg.get_by_label("Class code").fill("robot-24")
@@ -165,7 +165,7 @@ def test_1_a_student_joins_opens_a_lesson_and_runs_a_preset(world, student):
     assert not _offsite(pg.requests, world), _offsite(pg.requests, world)  # type: ignore[attr-defined]
 
 
-def test_2_the_student_submits_gains_from_the_lab_and_sees_the_grade(world, student):
+def _student_submits_gains_from_the_lab_and_sees_the_grade(world, student):
     pg = student
     pg.goto(world.url + "/assignments")
     pg.get_by_role("link", name="Quick computed torque").click()
@@ -190,9 +190,7 @@ def test_2_the_student_submits_gains_from_the_lab_and_sees_the_grade(world, stud
     shot(pg, "grade")
 
 
-def test_3_an_instructor_adds_an_assignment_follows_me_and_exports_grades(
-    world, browser, student, tmp_path
-):
+def _instructor_adds_an_assignment_follows_me_and_exports_grades(world, browser, student, tmp_path):
     ctx = browser.new_context(viewport={"width": 1600, "height": 1000}, accept_downloads=True)
     pg = ctx.new_page()
     pg.goto(world.url + "/signin")
@@ -245,3 +243,11 @@ def test_3_an_instructor_adds_an_assignment_follows_me_and_exports_grades(
     (mine,) = [r for r in rows if r["student"] == "Ada Student"]
     assert mine["assignment"] == "quick" and mine["attempts"] == "1"
     ctx.close()
+
+
+def test_classroom_flows_in_chromium(world, browser, student, tmp_path):
+    """One test, three flows in order (each needs the one before: the joined student, their
+    graded submission, their open lab); one test keeps them on one xdist worker."""
+    _student_joins_opens_a_lesson_and_runs_a_preset(world, student)
+    _student_submits_gains_from_the_lab_and_sees_the_grade(world, student)
+    _instructor_adds_an_assignment_follows_me_and_exports_grades(world, browser, student, tmp_path)
