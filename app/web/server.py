@@ -30,6 +30,22 @@ def prepare(settings: Settings) -> Settings:
     return replace(s, generated_password=password)
 
 
+def _announce(store: Any, settings: Settings) -> None:
+    """Print the database, the class codes (making one on a first start) and a generated
+    instructor password."""
+    if not store.classes() and not settings.classes:
+        store.create_class(f"ML-{secrets.randbelow(9000) + 1000}", "motionlab class")
+    codes = [c["code"] for c in store.classes()] or [c for c, _ in settings.classes]
+    print(f"  database: {store.url}")
+    print(f"  class codes: {', '.join(codes)}")
+    if settings.generated_password:
+        print(
+            f"  instructor sign-in: user 'instructor', password '{settings.generated_password}' "
+            "(set your own: MOTIONLAB_INSTRUCTORS=user:password or a settings file)"
+        )
+    print("  Ctrl-C to stop", flush=True)
+
+
 def _local(host: str) -> str:
     return "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
 
@@ -52,11 +68,8 @@ def serve_classroom(
     from app.web.app import create_app
     from app.web.labs import InProcessLab
 
-    if workers not in (None, 1):
-        raise ValueError(
-            f"--workers {workers}: the lab pool (app/cluster) is not in this build; "
-            "run with --workers 1 (one lab process)"
-        )
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers expects 1 or more lab processes, got {workers}")
     settings = load_settings(config)
     if assignments:
         settings = replace(
@@ -65,6 +78,12 @@ def serve_classroom(
     if lab_url:
         settings = replace(settings, lab_url=lab_url)
     settings = prepare(settings)
+    if workers not in (None, 1):  # a pool of lab worker processes behind the front
+        from app.cluster.serve import serve_cluster
+        from app.store import Store
+
+        _announce(Store(settings.database), settings)
+        return int(serve_cluster(host, port, workers, settings) or 0)
     lab_server: Any = None
     if lab:
         from app.lab.server import LabServer
@@ -74,22 +93,11 @@ def serve_classroom(
         lab_server = LabServer(host, lp, submit_url=submit)
         settings = replace(settings, labs=InProcessLab(lab_server, settings.lab_url))
     app = create_app(settings)
-    room = app.state.room
-    if not room.store.classes():
-        code = f"ML-{secrets.randbelow(9000) + 1000}"
-        room.store.create_class(code, "motionlab class")
     shown = _local(host)
     print(f"motionlab classroom: http://{shown}:{port}/  (lessons, assignments, dashboard)")
     if lab_server is not None:
         print(f"motionlab lab:       {lab_server.url}/  (embedded in the pages)")
-    print(f"  database: {room.store.url}")
-    print(f"  class codes: {', '.join(c['code'] for c in room.store.classes())}")
-    if settings.generated_password:
-        print(
-            f"  instructor sign-in: user 'instructor', password '{settings.generated_password}' "
-            "(set your own: MOTIONLAB_INSTRUCTORS=user:password or a settings file)"
-        )
-    print("  Ctrl-C to stop", flush=True)
+    _announce(app.state.room.store, settings)
     try:
         uvicorn.run(app, host=host, port=port, log_level=log_level)
     finally:
