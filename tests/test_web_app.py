@@ -300,6 +300,44 @@ def test_a_controller_file_that_crashes_or_hangs_fails_and_the_server_keeps_serv
     assert client(app).get("/health").status_code == 200
 
 
+def test_a_good_controller_file_is_graded_in_the_sandbox(app):
+    from tests.test_grading_sandbox import PD_GRAVITY
+
+    c = join(app, "Coder good")
+    r = upload(c, PD_GRAVITY.encode(), "my_pd.py", aid="ownlaw")
+    row = graded(app, int(r.headers["location"].rsplit("/", 1)[1]), timeout=120)
+    assert row["status"] == "graded" and row["score"] == 1.0, row["message"]
+    page = txt(c.get(f"/submissions/{row['id']}"))
+    assert "Submitted file my_pd.py" in page and "class MyPDGravity" in page
+
+
+@pytest.mark.parametrize("late", [True, False])
+def test_after_the_deadline_hidden_results_show_or_submissions_close(app, late):
+    room = app.state.room
+    text = (
+        QUICK.replace('id = "quick"', f'id = "past{int(late)}"').replace(
+            "max_attempts = 3",
+            f"max_attempts = 3\ndeadline = 2020-01-01T00:00:00Z\naccept_late = {str(late).lower()}",
+        )
+        + '\nafter_deadline = { public = "full", hidden = "full" }\n'
+    )
+    a, warnings = room.add_assignment(text, f"past{int(late)}.toml")
+    assert a.past_deadline() and not warnings
+    c = join(app, f"Late {late}")
+    page = txt(c.get(f"/assignments/{a.id}"))
+    assert "(passed" in page
+    r = upload(c, aid=a.id)
+    if not late:
+        assert (
+            r.status_code == 400 and "the deadline (2020-01-01T00:00:00+00:00) has passed" in txt(r)
+        )
+        return
+    row = graded(app, int(r.headers["location"].rsplit("/", 1)[1]))
+    html_text = txt(c.get(f"/submissions/{row['id']}"))
+    assert "/plot/secret.png" in html_text  # after the deadline: hidden runs in full
+    assert c.get(f"/submissions/{row['id']}/plot/secret.png").status_code == 200
+
+
 def test_the_attempt_limit_is_enforced(app):
     c = join(app, "Tries")
     ids = [int(upload(c).headers["location"].rsplit("/", 1)[1]) for _ in range(3)]
