@@ -517,3 +517,9 @@ def test_settings_from_a_file_and_the_environment(tmp_path):
         load_settings(f, environ={})
     with pytest.raises(SettingsError, match="user:password"):
         load_settings(None, environ={"MOTIONLAB_INSTRUCTORS": "nopassword"})
+
+
+def test_the_assignment_format_doc_is_served(app):
+    r = client(app).get("/docs/assignments")
+    assert r.status_code == 200 and "Writing an assignment" in r.text
+    assert client(app).get("/docs/..%2Fsecret").status_code == 404
