@@ -235,6 +235,12 @@ def make_parser() -> argparse.ArgumentParser:
     add_serve_arguments(s)
     s.set_defaults(fn=cmd_serve)
 
+    from app.cluster.worker import add_command as add_lab_worker  # (app/cluster/worker.py)
+    from app.loadtest import add_command as add_loadtest  # (app/loadtest.py)
+
+    add_lab_worker(sub)
+    add_loadtest(sub)
+
     from app.grading.cli import add_commands  # assignment check, grade (app/grading/cli.py)
 
     add_commands(sub)

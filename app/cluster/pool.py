@@ -57,6 +57,7 @@ class Worker:
     held: int = 0
     pending: int = 0  # placed by the pool, not yet in a status
     cpu_percent: float = 0.0
+    cpu_seconds: float = 0.0
     rss_mb: float = 0.0
     students: list[int] = field(default_factory=list)
     started: float = 0.0  # monotonic
@@ -78,6 +79,7 @@ class Worker:
             "running": self.running,
             "held": self.held,
             "cpu_percent": round(self.cpu_percent, 1),
+            "cpu_seconds": self.cpu_seconds,
             "rss_mb": round(self.rss_mb, 1),
             "restarts": self.restarts,
             "up_seconds": round(time.monotonic() - self.up_since, 1) if self.up_since else 0.0,
@@ -283,6 +285,7 @@ class LabWorkerPool:
             w.pending = max(0, placed - reported)
             w.sessions, w.running = int(st["sessions"]), int(st["running"])
             w.held, w.cpu_percent = int(st.get("held", 0)), float(st["cpu_percent"])
+            w.cpu_seconds = float(st.get("cpu_seconds", 0.0))
             w.rss_mb, w.pid = float(st["rss_mb"]), int(st.get("pid", w.pid))
             w.students = list(st.get("students", []))
             w.failures, w.last_seen = 0, time.monotonic()

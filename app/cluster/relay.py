@@ -216,15 +216,21 @@ class Relay:
         await ws.accept(subprotocol=protos[0])
         self.open += 1
         self.total += 1
-        broken = False
+        broken, close = False, None
         try:
-            broken = await self._pump(ws, upstream, worker.name)
+            broken, close = await self._pump(ws, upstream, worker.name)
         finally:
             self.open -= 1
+            # before the tab hears of it: its reconnection must find the seat orphaned
             self.pool.detach(seat, broken=broken)
+        if close is not None:
+            await _close(ws, *close)
 
-    async def _pump(self, ws: WebSocket, upstream: Any, worker: str) -> bool:
-        """Copy frames both ways until one side ends; True when the worker's side broke."""
+    async def _pump(
+        self, ws: WebSocket, upstream: Any, worker: str
+    ) -> tuple[bool, tuple[int, str] | None]:
+        """Copy frames both ways until one side ends. Returns (the worker's side broke, the
+        close code and reason the tab is to get, or None when the tab itself went away)."""
 
         async def up() -> str:
             while True:
@@ -247,27 +253,23 @@ class Relay:
             await asyncio.gather(*tasks, return_exceptions=True)
         first = next(iter(done))
         ex = first.exception()
-        if ex is None and first.result() == "browser":  # the tab closed
+        if (ex is None and first.result() == "browser") or isinstance(
+            ex, WebSocketDisconnect | RuntimeError
+        ):  # the tab closed or went away
             await upstream.close()
-            return False
+            return False, None
         if isinstance(ex, HostileMessage):
             self.rejected += 1
             await upstream.close()
-            await _close(ws, CLOSE_POLICY, str(ex)[:120])
-            return False
-        if isinstance(ex, WebSocketDisconnect | RuntimeError):  # the browser went away
-            await upstream.close()
-            return False
+            return False, (CLOSE_POLICY, str(ex)[:120])
         if isinstance(ex, websockets.ConnectionClosedError) or upstream.close_code not in (
             1000,
             1001,
         ):  # the worker died (or hung and was killed): the page reconnects
             self.pool.check(worker)
-            await _close(ws, CLOSE_RESTART, RESTART_REASON)
-            return True
+            return True, (CLOSE_RESTART, RESTART_REASON)
         await upstream.close()
-        await _close(ws, upstream.close_code or 1000, upstream.close_reason or "")
-        return False
+        return False, (upstream.close_code or 1000, upstream.close_reason or "")
 
 
 async def _close(ws: WebSocket, code: int, reason: str) -> None:

@@ -75,6 +75,7 @@ def serve_cluster(
     workers: int | None = None,
     settings: Any = None,
     *,
+    bare: bool = False,
     ready: threading.Event | None = None,
 ) -> int:
     """Start the pool, then the front on ``host:port``; stop both on Ctrl-C / SIGTERM."""
@@ -83,7 +84,11 @@ def serve_cluster(
     token = os.environ.get("MOTIONLAB_CLUSTER_TOKEN", "")
     pool = LabWorkerPool(workers, token=token).start()
     try:
-        app = build_front(pool, settings)
+        if bare:
+            app = bare_front()
+            mount_relay(app, pool)
+        else:
+            app = build_front(pool, settings)
         shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
         print(
             f"motionlab serve: open http://{shown}:{port}/ ({len(pool.live())} lab workers"
@@ -107,3 +112,21 @@ def _signal_ready(server: Any, ready: threading.Event) -> None:
     while not server.started and not server.should_exit:
         threading.Event().wait(0.05)
     ready.set()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m app.cluster.serve [--host H] [--port P] [--workers N] [--bare]``: the pool
+    behind a front; ``--bare``: without the classroom (the lab at ``/``; load tests)."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m app.cluster.serve")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--bare", action="store_true")
+    args = p.parse_args(argv)
+    return serve_cluster(args.host, args.port, args.workers, bare=args.bare)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

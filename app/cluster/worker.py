@@ -79,6 +79,7 @@ class WorkerLab(LabServer):
         self.seats: dict[str, int] = {}  # seat → viser client id
         self.seat_of: dict[int, str] = {}
         self.held: set[int] = set()  # clients whose run was paused because the tab was hidden
+        self._gone: set[int] = set()  # clients that left before their tab was built
         self._cpu_mark = (time.monotonic(), proc_cpu_seconds())
         super().__init__(host, port, submit_url=submit_url)
 
@@ -108,11 +109,25 @@ class WorkerLab(LabServer):
             if SEAT_RE.match(seat):
                 self.seats[seat] = client.client_id
                 self.seat_of[client.client_id] = seat
+            gone = client.client_id in self._gone
+            self._gone.discard(client.client_id)
+        if gone:  # the tab closed while its session was being built: drop it now
+            self._disconnect(client)
+            with self._lock:
+                self.closed -= 1  # counted once already
+            return
         if view is not None and q.get("restored") == "1":
             view.session.notice = RESTORED_NOTICE
 
     def _disconnect(self, client: Any) -> None:
+        """As the LabServer's, plus the seat; and a tab that closes before its connect
+        callback has finished (viser runs it on its thread pool) is remembered, so that
+        ``_connect`` drops the session it is building instead of leaking it."""
         with self._lock:
+            if client.client_id not in self.views:
+                self._gone.add(client.client_id)
+                while len(self._gone) > 10_000:
+                    self._gone.pop()
             seat = self.seat_of.pop(client.client_id, None)
             if seat is not None and self.seats.get(seat) == client.client_id:
                 del self.seats[seat]
