@@ -82,7 +82,9 @@ def serve_cluster(
     import uvicorn
 
     token = os.environ.get("MOTIONLAB_CLUSTER_TOKEN", "")
-    pool = LabWorkerPool(workers, token=token).start()
+    local = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
+    submit = f"http://{local}:{port}/api/lab/submit"  # the lab's "Submit to assignment"
+    pool = LabWorkerPool(workers, token=token, submit_url=submit).start()
     try:
         if bare:
             app = bare_front()

@@ -6,6 +6,10 @@ name the browser used for the front (``app.web.labs.InProcessLab``), so a class 
 reaches ``http://SERVER:8001`` as it reached ``http://SERVER:8000``; ``--lab-url`` (or
 ``lab_url`` in the settings) overrides it, e.g. behind a proxy. The lab posts the "Submit to
 assignment" button's gains to the front at ``http://127.0.0.1:PORT/api/lab/submit``.
+
+``--workers N`` (default: one per core) runs N lab worker processes behind the front instead
+(``app.cluster``): the browser reaches the lab through the front's own port at ``/lab/``, a
+worker that dies is restarted, and ``--workers 1`` keeps the single lab of this process.
 """
 
 from __future__ import annotations
@@ -78,7 +82,7 @@ def serve_classroom(
     if lab_url:
         settings = replace(settings, lab_url=lab_url)
     settings = prepare(settings)
-    if workers not in (None, 1):  # a pool of lab worker processes behind the front
+    if lab and workers != 1:  # a pool of lab worker processes behind the front (app/cluster)
         from app.cluster.serve import serve_cluster
         from app.store import Store
 
@@ -130,7 +134,13 @@ def add_serve_arguments(p: Any) -> None:
         help="assignment files or folders to add on start (e.g. static/assignments)",
     )
     p.add_argument("--no-lab", action="store_true", help="the front only (no lab process)")
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="lab worker processes behind the front (default: one per core; 1: the lab in "
+        "this process on --lab-port)",
+    )
 
 
 def run_from_args(args: Any) -> int:
