@@ -235,11 +235,15 @@ def make_parser() -> argparse.ArgumentParser:
     add_serve_arguments(s)
     s.set_defaults(fn=cmd_serve)
 
+    from app.classgrade import add_command as add_grade_class  # (app/classgrade.py)
     from app.cluster.worker import add_command as add_lab_worker  # (app/cluster/worker.py)
     from app.loadtest import add_command as add_loadtest  # (app/loadtest.py)
+    from app.sweep import add_command as add_sweep  # (app/sweep.py)
 
     add_lab_worker(sub)
     add_loadtest(sub)
+    add_sweep(sub)
+    add_grade_class(sub)
 
     from app.grading.cli import add_commands  # assignment check, grade (app/grading/cli.py)
 
