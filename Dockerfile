@@ -1,22 +1,33 @@
-# motionlab: the pinned environment, serving the lab. (First draft: the scale issue finishes it.)
-FROM python:3.11-slim-bookworm
+# motionlab: the pinned environment serving the classroom front and its lab workers.
+#
+#   docker build -t motionlab .
+#   docker run -d --name motionlab -p 8000:8000 -v motionlab-data:/data \
+#     -e MOTIONLAB_INSTRUCTORS=ada:change-me motionlab
+#
+# The database (SQLite) and the assignment files live in /data: keep it on a volume.
+# tests/test_docker.py lints this file (hadolint) and runs its install commands in a scratch
+# virtual environment, so the pins here cannot drift from requirements.lock.
+FROM python:3.11.7-slim-bookworm
 
-ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1 \
-    MPLBACKEND=Agg MOTIONLAB_DATA=/data
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    MPLBACKEND=Agg MOTIONLAB_DATA_DIR=/data
 
-RUN useradd --create-home --uid 1000 motionlab
+RUN useradd --create-home --uid 1000 motionlab \
+ && mkdir -p /data \
+ && chown motionlab:motionlab /data
 WORKDIR /app
 
+# motionlab and its run-time dependencies, each at the version requirements.lock pins.
 COPY pyproject.toml requirements.lock README.md ./
 COPY app ./app
 COPY controllers ./controllers
 COPY scenes ./scenes
 COPY static ./static
-RUN pip install -c requirements.lock .
+RUN pip install --no-cache-dir -c requirements.lock .
 
-USER motionlab
+USER 1000
 VOLUME ["/data"]
 EXPOSE 8000
-HEALTHCHECK --interval=30s --timeout=5s --start-period=20s --retries=3 \
+HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
   CMD ["python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4)"]
 CMD ["motionlab", "serve", "--host", "0.0.0.0", "--port", "8000"]
