@@ -234,15 +234,18 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def spawn_server(workers: int) -> tuple[subprocess.Popen[bytes], str]:
+def spawn_server(workers: int, display_hz: float = 0.0) -> tuple[subprocess.Popen[bytes], str]:
     """A bare front with ``workers`` lab workers on a free port (for the load test)."""
     port = _free_port()
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    if display_hz:
+        env["MOTIONLAB_DISPLAY_HZ"] = str(display_hz)
     proc = subprocess.Popen(
         [sys.executable, "-m", "app.cluster.serve", "--bare", "--port", str(port)]
         + ["--workers", str(workers)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        env=env,
     )
     url = f"http://127.0.0.1:{port}"
     t0 = time.monotonic()
@@ -338,6 +341,9 @@ def add_command(sub: Any) -> None:
     lt.add_argument("--edit-every", type=float, default=5.0, metavar="S")
     lt.add_argument("--pid", type=int, default=None, help="a single lab's process (its CPU)")
     lt.add_argument("--spawn", type=int, default=None, metavar="WORKERS", help="start a server")
+    lt.add_argument(
+        "--display-hz", type=float, default=0.0, help="with --spawn: the workers' frame rate"
+    )
     lt.add_argument("--json", default="", metavar="FILE", help="also write the rows as JSON")
     lt.set_defaults(fn=cmd_loadtest)
 
@@ -354,7 +360,7 @@ def cmd_loadtest(args: Any) -> int:
     proc = None
     url = args.url
     if args.spawn is not None:
-        proc, url = spawn_server(args.spawn)
+        proc, url = spawn_server(args.spawn, args.display_hz)
     try:
         rows = run_loadtest(
             url,
@@ -371,6 +377,8 @@ def cmd_loadtest(args: Any) -> int:
             proc.terminate()
             proc.wait(20)
     where = f"{args.spawn} workers (spawned)" if args.spawn is not None else url
+    if args.display_hz:
+        where += f", {args.display_hz:g} Hz display"
     print(report(rows, f"motionlab loadtest — {args.robot}, {args.controller}, {where}"))
     if args.json:
         with open(args.json, "w") as f:

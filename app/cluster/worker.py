@@ -12,6 +12,9 @@ The control endpoint (HTTP, JSON, on ``--control-port``) is what the front's poo
 * ``POST /broadcast`` ``{"state": {...}}`` — "follow me": every open tab loads the state;
 * ``GET /health``.
 
+``--display-hz`` (or ``MOTIONLAB_DISPLAY_HZ``) sets the frames per second of every tab (the
+lab's default is 30; measured on 2 cores: 10 UR5 students at 30 Hz, 20 at 18 Hz with four
+workers, static/docs/cluster.md).
 With ``--token`` (or ``MOTIONLAB_CLUSTER_TOKEN``) every request needs the header
 ``X-Motionlab-Token``. A tab reconnected after a worker died carries ``restored=1`` and is told
 so. The worker prints one line when it is ready::
@@ -313,12 +316,19 @@ def run_worker(
     register: str = "",
     advertise: str = "",
     submit_url: str = "",
+    display_hz: float = 0.0,
     with_parent: bool = False,
 ) -> int:
     """Serve until SIGTERM/SIGINT. ``register``: the front's URL to announce this worker to
     (a remote worker; ``advertise`` is the host name the front reaches it at)."""
     if with_parent:
         die_with_parent()
+    if display_hz:
+        if not 1.0 <= display_hz <= 60.0:
+            raise ValueError(f"--display-hz: expected 1 to 60 frames per second, got {display_hz}")
+        import app.lab.session
+
+        app.lab.session.DISPLAY_HZ = display_hz  # every tab of this worker
     lab = WorkerLab(host, port, name=name, submit_url=submit_url)
     ctl = ControlServer((host, control_port), lab, token)
     threading.Thread(target=ctl.serve_forever, name="lab-worker-control", daemon=True).start()
@@ -369,6 +379,12 @@ def add_command(sub: Any) -> None:
     w.add_argument(
         "--submit-url", default="", metavar="URL", help="the front's POST /api/lab/submit"
     )
+    w.add_argument(
+        "--display-hz",
+        type=float,
+        default=float(os.environ.get("MOTIONLAB_DISPLAY_HZ") or 0.0),
+        help="frames per second per tab (default $MOTIONLAB_DISPLAY_HZ, else the lab's 30)",
+    )
     w.add_argument("--with-parent", action="store_true", help=argparse.SUPPRESS)
     w.set_defaults(fn=_cmd)
 
@@ -388,6 +404,7 @@ def _cmd(args: Any) -> int:
         register=args.register,
         advertise=args.advertise,
         submit_url=args.submit_url,
+        display_hz=args.display_hz,
         with_parent=args.with_parent,
     )
 

@@ -43,6 +43,7 @@ __all__ = ["MAX_LAB_DURATION", "SPEEDS", "LabError", "LabSession", "View"]
 SPEEDS: dict[str, float] = {"¼×": 0.25, "1×": 1.0, "2×": 2.0, "max": math.inf}
 MAX_SAMPLES = 20_000  # rolling trace per simulation (20 s at 1 kHz)
 STATE_VERSION = 1
+DISPLAY_HZ = 30.0  # frames per second a tab is sent; a lab worker may set it (--display-hz)
 
 
 class View(Protocol):
@@ -69,12 +70,12 @@ class LabSession(LiveEdits):
         state: dict[str, Any] | None = None,
         *,
         view: View | None = None,
-        display_hz: float = 30.0,
+        display_hz: float | None = None,
         max_samples: int = MAX_SAMPLES,
         start: bool = True,
     ) -> None:
         self.view = view
-        self.display_hz = display_hz
+        self.display_hz = display_hz or DISPLAY_HZ
         self.max_samples = max_samples
         self._lock = threading.RLock()
         self._edits: deque[tuple[float, str, Callable[[], None]]] = deque()
