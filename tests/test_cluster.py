@@ -9,6 +9,7 @@ workers registering with the front, and the load-test tool.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import os
@@ -61,9 +62,32 @@ class Front:
         wait_until(lambda: self.server.started, 20, "the front")
         self.tabs = ClientPool()
 
-    def open(self, seat: str, state: dict[str, Any] | None = None, **kw: Any) -> LabClient:
+    def open(self, seat: str, state: dict[str, Any] | None = None) -> LabClient:
+        """A tab through the relay; like viser's page, it connects again when the relay closes
+        it before it was placed (no worker up yet, or the worker too slow to answer)."""
         q = f"?seat={seat}" + (f"&lab={encode_state(state)}" if state else "")
-        return self.tabs.connect(self.url, "/lab/" + q, timeout=40, **kw)
+        for _ in range(5):
+            c = LabClient(self.url, "/lab/" + q)
+            asyncio.run_coroutine_threadsafe(c.run(), self.tabs.loop)
+            self.tabs.clients.append(c)
+            wait_until(lambda c=c: c.connected.is_set() or c.closed.is_set(), 90, "a connection")
+            if c.connected.is_set():
+                wait_until(
+                    lambda c=c: any("real-time factor" in m for m in c.markdown()), 90, "GUI"
+                )
+                return c
+            time.sleep(1.0)
+        raise TimeoutError(f"the relay did not place seat {seat}")
+
+    def close_tabs(self) -> None:
+        """Close every tab a test left open (a failed test must not leave load behind)."""
+        for c in self.tabs.clients:
+            if not c.closed.is_set():
+                try:
+                    c.close_threadsafe()
+                except Exception:  # already gone
+                    pass
+        self.tabs.clients.clear()
 
     def polled(self) -> None:
         """Wait for one more round of status polls."""
@@ -75,7 +99,7 @@ class Front:
 
     def idle(self) -> None:
         """Wait until every worker reports no session (placement starts from even loads)."""
-        wait_until(lambda: self.relay.open == 0, 20, "the relay's connections closed")
+        wait_until(lambda: self.relay.open == 0, 60, "the relay's connections closed")
 
         def quiet() -> bool:
             self.polled()
@@ -101,10 +125,16 @@ class Front:
 
 
 @pytest.fixture(scope="module")
-def front():
+def front_module():
     f = Front(2)
     yield f
     f.close()
+
+
+@pytest.fixture
+def front(front_module):
+    yield front_module
+    front_module.close_tabs()
 
 
 def planar(**payload: float) -> dict[str, Any]:

@@ -106,8 +106,12 @@ def test_the_scenario_parser_accepts_or_names_the_field(d):
 def controller_params(draw: Any) -> tuple[Any, dict[str, Any]]:
     cls = draw(st.sampled_from(sorted(controller_classes(), key=lambda c: c.name)))
     specs = param_specs(cls.Params)
-    values = {}
-    for key in draw(st.lists(st.sampled_from(list(specs)), max_size=3, unique=True)):
+    values: dict[str, Any] = {}
+    names = list(specs) or ["bogus"]  # a law without parameters: any name is unknown
+    for key in draw(st.lists(st.sampled_from(names), max_size=3, unique=True)):
+        if key not in specs:
+            values[key] = draw(junk)
+            continue
         spec = specs[key]
         if spec.choices:
             values[key] = draw(st.one_of(st.sampled_from(spec.choices), junk))

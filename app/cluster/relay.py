@@ -205,7 +205,7 @@ class Relay:
                 additional_headers=headers,
                 max_size=None,
                 compression=None,
-                open_timeout=10,
+                open_timeout=30,  # a worker that is building other tabs' panels is slow
                 ping_interval=None,
             )
         except (OSError, websockets.InvalidHandshake, TimeoutError) as ex:
