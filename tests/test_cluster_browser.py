@@ -61,8 +61,9 @@ def test_the_lab_through_the_front_survives_its_worker(tmp_path):
             assert worker in ("w0", "w1")
 
             # hidden → the run is held; shown → it goes on
-            hide = """h => { Object.defineProperty(document, 'hidden', {value: h, configurable: true});
-                       document.dispatchEvent(new Event('visibilitychange')); }"""
+            hide = """h => {
+                Object.defineProperty(document, 'hidden', {value: h, configurable: true});
+                document.dispatchEvent(new Event('visibilitychange')); }"""
             pg.evaluate(hide, True)
             pg.get_by_text("· paused").first.wait_for(timeout=20_000)
             pg.evaluate(hide, False)
