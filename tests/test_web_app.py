@@ -80,6 +80,9 @@ points = 1
 [limits]
 cpu_seconds = 2
 wall_seconds = 4
+memory_mb = 200
+output_kb = 4
+max_output_kb = 64
 """
 GAINS = b'controller = "computed_torque"\n[params]\nomega = 12.0\nzeta = 1.0\n'
 
@@ -298,6 +301,42 @@ def test_a_controller_file_that_crashes_or_hangs_fails_and_the_server_keeps_serv
     page = txt(c.get(f"/submissions/{sid}"))
     assert reason in page.lower(), page[page.find("<main") :][:3000]
     assert client(app).get("/health").status_code == 200
+
+
+@pytest.mark.parametrize(
+    "case, body, reason",
+    [
+        ("memory", "x = []\nwhile True:\n    x.append(bytearray(10**7))", "ran out of memory"),
+        ("output", "print('x' * 100_000)", "printed more than 64 KiB of output"),
+        ("hidden", "open(HIDDEN).read()", "a private file of the grader"),
+        ("others", "open(DB).read()", "a private file of the grader"),
+    ],
+)
+def test_a_file_that_hogs_memory_prints_megabytes_or_reads_private_files_fails_with_the_reason(
+    app, case, body, reason
+):
+    """Each in the sandbox of the server's grading pool: a graded failure with the reason in the
+    student's page, 0 points, and the server answers all along. The private files are the stored
+    assignment with its hidden scenario and the database with the other students' work."""
+    from tests.test_grading_sandbox import law
+
+    room = app.state.room
+    hidden = room.data_dir / "assignments" / "quick.toml"  # holds the hidden "secret" run
+    assert hidden.is_file() and "secret" in hidden.read_text()
+    body = body.replace("HIDDEN", repr(str(hidden))).replace("DB", repr(str(room.store.path)))
+    c = join(app, f"Hog {case}")
+    r = upload(c, law(body).encode(), f"{case}.py", aid="ownlaw")
+    assert r.status_code == 303, txt(r)
+    sid = int(r.headers["location"].rsplit("/", 1)[1])
+    assert client(app).get("/health").status_code == 200  # while it is graded
+    row = graded(app, sid, timeout=120)
+    assert row["status"] == "graded" and row["score"] == 0.0, row
+    page = txt(c.get(f"/submissions/{sid}"))
+    assert reason in page and "✘ fail" in page, page[page.find("<main") :][:3000]
+    if case == "output":  # what was kept is shown, cut at output_kb
+        assert "x" * 4096 in page and "x" * 4200 not in page
+    assert client(app).get("/health").status_code == 200
+    assert join(app, f"After {case}").get("/assignments").status_code == 200
 
 
 def test_a_good_controller_file_is_graded_in_the_sandbox(app):
