@@ -161,6 +161,12 @@ class Trace:
     def e_norm(self) -> np.ndarray:
         return np.linalg.norm(self.e, axis=1)
 
+    def e_at(self, rows: np.ndarray) -> np.ndarray:
+        """The tracking error at the given sample indices only (the live plots' few rows)."""
+        if self.error_space == "joint":
+            return self.q[rows] - self.q_d[rows]
+        return self._buf["e"][: self._n][rows]
+
     @property
     def Vdot(self) -> np.ndarray:
         """dV/dt by second-order central differences (one-sided at the ends)."""
@@ -169,7 +175,7 @@ class Trace:
             return np.full(V.size, np.nan)
         return np.gradient(V, t, edge_order=2)
 
-    def violations(self, rtol: float = 0.05, floor: float = 1e-4) -> np.ndarray:
+    def violations(self, rtol: float = 0.05, floor: float = 1e-4, start: int = 0) -> np.ndarray:
         """Samples where V rose faster than the theorem's bound on V̇ allows.
 
         Checked in integrated form, one control period at a time: the step from sample k to
@@ -181,18 +187,25 @@ class Trace:
         theorem ignores once V has decayed by several decades (a rise that slow is invisible on
         the plot; real violations raise V at a good fraction of its scale per second). Samples
         without a certificate (NaN) never count.
+
+        ``start``: only samples ``start`` … N − 1 (the live plot's window; the same values as
+        ``violations()[start:]``, at a cost that does not grow with the run).
         """
-        V, bound, t = self.V, self.Vdot_bound, self.t
+        V_all = self.V
+        start = min(max(0, start), V_all.size)
+        s0 = max(0, start - _WINDOW - 1)  # the slack's window reaches back _WINDOW samples
+        V, bound, t = V_all[s0:], self.Vdot_bound[s0:], self.t[s0:]
         out = np.zeros(V.size, dtype=bool)
         if V.size < 2:
-            return out
+            return out[start - s0 :]
         dV = np.diff(V)
         dt = np.diff(t)
         ib = 0.5 * (bound[1:] + bound[:-1]) * dt
         finite = np.isfinite(dV) & np.isfinite(ib)
         if not finite.any():
-            return out
-        scale = max(1.0, float(np.max(np.abs(V[np.isfinite(V)]))))
+            return out[start - s0 :]
+        Vf = V_all[np.isfinite(V_all)]  # the scale: V's largest value over the whole run
+        scale = max(1.0, float(np.max(np.abs(Vf)))) if Vf.size else 1.0
         excess = np.where(finite, dV - ib, 0.0)
         mag = np.where(finite, np.abs(dV) + np.abs(ib), 0.0)
         w = _WINDOW
@@ -200,7 +213,7 @@ class Trace:
         local = np.lib.stride_tricks.sliding_window_view(padded, 2 * w + 1).max(axis=1)
         slack = rtol * local + floor * scale * dt
         out[:-1] = finite & (excess > slack)
-        return out
+        return out[start - s0 :]  # before start the edge padding left of s0 is not the run's
 
     # ------------------------------------------------------------------ export
     def columns(self) -> dict[str, np.ndarray]:

@@ -11,6 +11,7 @@ Colours: the Okabe–Ito palette, safe for the common colour-vision deficiencies
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,13 +57,15 @@ def violation_marks(trace: Trace, idx: np.ndarray) -> np.ndarray:
     out = np.full(idx.size, np.nan)
     if idx.size == 0 or V.size < 2:
         return out
-    bad = trace.violations()
+    i0 = int(idx[0])
+    bad = trace.violations(start=i0)  # samples i0 … N − 1 only: the window, not the run
     if not bad.any():
         return out
-    c = np.concatenate(([0], np.cumsum(bad)))  # c[k] = number of violations before sample k
-    prev = np.concatenate(([max(idx[0] - 1, 0)], idx[:-1]))
-    hit = c[idx + 1] - c[prev + 1] > 0
-    hit[0] = bool(bad[idx[0]])
+    c = np.concatenate(([0], np.cumsum(bad)))  # c[k] = violations before sample i0 + k
+    rel = idx - i0
+    prev = np.concatenate(([0], rel[:-1]))
+    hit = c[rel + 1] - c[prev + 1] > 0
+    hit[0] = bool(bad[0])
     out[hit] = V[idx][hit]
     return out
 
@@ -108,15 +111,17 @@ def plot_data(
     x = a.t[idx]
     out: list[Series] = []
 
-    def take(tr: Trace, arr: np.ndarray) -> np.ndarray:
-        """Values of another trace at slot a's shown times (NaN where it has none)."""
+    def take(tr: Trace, arr: np.ndarray | Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """Values of a trace at slot a's shown times (NaN where it has none). ``arr``: an
+        array, or a function of the row indices (computed on those rows only)."""
+        at = arr if callable(arr) else arr.__getitem__
         if tr is a:
-            return arr[idx]
+            return at(idx)
         tb = tr.t
         if tb.size == 0 or x.size == 0:
             return np.full(x.size, np.nan)
         j = np.clip(np.searchsorted(tb, x - 1e-9), 0, tb.size - 1)
-        v = np.array(arr[j], dtype=float)
+        v = np.array(at(j), dtype=float)
         v[np.abs(tb[j] - x) > 0.5 * a.dt + 1e-9] = np.nan
         return v
 
@@ -134,7 +139,8 @@ def plot_data(
                     )
                 )
         elif kind == "error":
-            out.append(Series(f"‖e‖ {name}", take(tr, tr.e_norm), SLOT_COLOR[slot], width=3))
+            e_norm = lambda rows, tr=tr: np.linalg.norm(tr.e_at(rows), axis=1)  # noqa: E731
+            out.append(Series(f"‖e‖ {name}", take(tr, e_norm), SLOT_COLOR[slot], width=3))
         elif kind == "signals":
             for k, (sname, vals) in enumerate(tr.signals.items()):
                 color = JOINT_COLORS[k % len(JOINT_COLORS)] if slot == "a" else SLOT_COLOR["b"]
@@ -148,8 +154,9 @@ def plot_data(
                     )
                 )
     if kind == "error":
-        for j in range(a.e.shape[1]):
-            out.append(Series(f"e{j + 1} A", a.e[idx, j], JOINT_COLORS[j % 6], width=1.5))
+        e = a.e_at(idx)
+        for j in range(e.shape[1]):
+            out.append(Series(f"e{j + 1} A", e[:, j], JOINT_COLORS[j % 6], width=1.5))
     if kind == "torque":
         for j in range(a.nv):
             out.append(Series(f"τ{j + 1} A", a.tau[idx, j], JOINT_COLORS[j % 6], width=2))
