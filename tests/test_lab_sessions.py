@@ -361,3 +361,40 @@ def test_the_drawn_arm_follows_the_plant_kinematics():
         assert len(scene.sent) == robot.nv  # unchanged: nothing sent
     tris = sum(p.faces.shape[0] for p in arm_geometry("ur5").visual)
     assert tris > 50_000  # the COLLADA meshes were read, not boxes
+
+
+def test_a_preset_of_every_robot_is_drawn_and_plotted(lab):
+    """One catalog preset per robot (rigid arms, the flexible-joint arm, the interaction
+    scenes) opens in a tab: the arm is drawn at the plant's link angles, the plots update and
+    no display error appears."""
+    from app.lab.presets import presets
+    from app.lab.view import link_angles
+
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    view = max(server.views.items())[1]
+    by_robot: dict[str, dict[str, Any]] = {}
+    for sc in presets().values():
+        by_robot.setdefault(sc["robot"], sc)
+    assert {"planar2_flexible", "two_mass", "ur5_wall", "ur5", "panda"} <= set(by_robot)
+    for robot, sc in by_robot.items():
+        s.load_scenario_dict(sc)
+        wait_until(lambda r=robot: s.sim.robot.spec.name == r and s.sim.t > 0.05, 20, robot)
+        plots, windows = view.plot_updates, tab.arm_windows
+        wait_until(lambda p=plots: view.plot_updates > p + 1, 10, f"{robot}: the plots")
+        assert tab.arm_windows > windows, f"{robot}: the arm was not drawn"
+        assert "display error" not in s.notice, f"{robot}: {s.notice}"
+        q = link_angles(s.sim)
+        assert q.shape == (s.sim.nv,), robot
+        arm = view.arm_a
+        assert arm is not None and arm.q is not None
+        np.testing.assert_allclose(
+            arm.ee_position(), s.sim.robot.truth.ee_pose(arm.q)[0], atol=1e-12
+        )
+        if s.sim.robot.flexible:  # drawn at link = motor + spring angle, not the raw qpos
+            qpos = s.sim.d.qpos
+            m, k = list(s.sim.robot.motor_dofs), list(s.sim.robot.link_dofs)
+            np.testing.assert_allclose(q, qpos[m] + qpos[k])
+    tab.close_threadsafe()

@@ -175,7 +175,7 @@ class LiveEdits:
             d["physics"]["friction"] = float(friction)
 
         def live(sim: Simulation) -> None:
-            sim.m.dof_frictionloss[: sim.nv] = float(friction)
+            sim.m.dof_frictionloss[friction_dofs(sim)] = float(friction)
             sim.robot.friction = np.full(sim.nv, float(friction))
 
         self.edit_scenario("physics.friction", change, live)
@@ -185,7 +185,7 @@ class LiveEdits:
             raise LabError(f"torque limits: expected one of {', '.join(TORQUE_LIMIT_MODES)}")
 
         def change(d: dict[str, Any]) -> None:
-            d["limits"] = {"torque": mode, "scale": float(scale)}
+            d["limits"] = {**d["limits"], "torque": mode, "scale": float(scale)}
 
         def live(sim: Simulation) -> None:
             sim.torque_mode = mode
@@ -299,6 +299,13 @@ class LiveEdits:
         with self._lock:
             self.state = st
             self._rebuild_later("state")
+
+
+def friction_dofs(sim: Simulation) -> list[int]:
+    """The plant dofs whose friction the lab edits, where ``build_robot`` puts it: one per
+    joint; on a flexible-joint arm the motor hinges (the link hinges only spring)."""
+    r = sim.robot
+    return list(r.motor_dofs) if r.flexible else list(range(r.nv))
 
 
 def nominal_model(sim: Simulation, scale: float) -> RobotModel:

@@ -4,8 +4,10 @@ Nothing here knows a particular controller: :class:`ParamPanel` reads ``Controll
 (unit, help, slider range, bounds, per-joint, choices of every field) and makes one widget per
 field: a dropdown for choices, a checkbox for a switch, a slider for a number (a number box for
 log-scale ones), and for a per-joint gain either one slider for all joints or one per joint.
-With ``gain_form`` the panel shows ω, ζ or K_P, K_D, whichever form is active. Every label
-carries the symbol and unit; the hover hint says what the symbol means.
+A few choices decide which fields a law reads (``gain_form``: ω, ζ or K_P, K_D, or k or K;
+``rho_form``; ``task``; ``base``): :data:`SWITCHES` names them, and the panel shows only the
+fields of the active choice. Every label carries the symbol and unit; the hover hint says
+what the symbol means.
 """
 
 from __future__ import annotations
@@ -42,7 +44,39 @@ GREEK = {
     "Omega": "Ω",
     "Pi": "Π",
 }
-FORM_FIELDS = {"omega_zeta": ("omega", "zeta"), "raw": ("K_P", "K_D")}
+# A choice that decides which other fields a law reads: switch → choice → the fields read only
+# under that choice. The panel shows the fields of the active choice and hides those of the
+# others (a field no choice lists is always shown). tests/test_lab_gui.py checks against the
+# running laws that a hidden field changes nothing and a shown one changes the torque.
+SWITCHES: dict[str, dict[str, tuple[str, ...]]] = {
+    "gain_form": {
+        "omega_zeta": ("omega", "zeta", "T_I"),  # K_P = m̂ω² or ω², K_D = 2ζω(m̂), K_I = K_P/T_I
+        "raw": ("K_P", "K_I", "K_D", "K"),  # the gains as given (K: the passivity laws' damping)
+        "per_inertia": ("k",),  # passivity laws: K = k·M̂_ii
+    },
+    "rho_form": {"constant": ("rho",), "structured": ("alpha", "gamma1", "gamma2", "gamma3")},
+    "task": {"position": (), "pose": ("K_P_rot", "K_D_rot")},
+    "base": {  # multiple models: ω is a gain of the base laws that have one
+        "computed_torque": ("omega",),
+        "adaptive_id": ("omega",),
+        "passivity": (),
+        "sliding_mode": (),
+        "passivity_adaptive": (),
+    },
+}
+
+
+def hidden_fields(values: dict[str, Any]) -> set[str]:
+    """The fields the active choices of ``values`` make unused (see SWITCHES)."""
+    hidden: set[str] = set()
+    for switch, forms in SWITCHES.items():
+        active = values.get(switch)
+        if isinstance(active, str) and active in forms:
+            for form, names in forms.items():
+                if form != active:
+                    hidden.update(names)
+            hidden.difference_update(forms[active])
+    return hidden
 
 
 def user(fn: Callable[[Any], None]) -> Callable[[Any], None]:
@@ -192,7 +226,7 @@ class ParamPanel:
         if len(hs) > 1 and not isinstance(value, tuple):
             for w in hs[1:]:  # keep the per-joint sliders in step with the "all" slider
                 w.value = value
-        if name == "gain_form":
+        if name in SWITCHES:
             self._sync_visibility()
 
     def _per_joint_changed(self, name: str) -> None:
@@ -201,12 +235,7 @@ class ParamPanel:
 
     def _sync_visibility(self) -> None:
         per_joint = bool(self.per_joint_box.value) if self.per_joint_box is not None else False
-        form = self.values.get("gain_form")
-        hidden: set[str] = set()
-        if isinstance(form, str) and form in FORM_FIELDS:
-            for f, names in FORM_FIELDS.items():
-                if f != form:
-                    hidden.update(names)
+        hidden = hidden_fields(self.values)
         for name, hs in self.handles.items():
             show = name not in hidden
             if len(hs) == 1:

@@ -31,6 +31,14 @@ from scenes.robots import get_robot_spec
 from scenes.trajectories import TRAJECTORIES
 
 
+def link_angles(sim: Any) -> np.ndarray:
+    """The joint angles to draw: the plant's positions, or on a flexible-joint arm (a motor
+    and a spring hinge per joint) each link's angle, motor + spring."""
+    if sim.robot.flexible:
+        return np.asarray(sim.robot.joint_state(sim.d.qpos, sim.d.qvel)[0])
+    return np.asarray(sim.d.qpos)
+
+
 class LabView(LabTabs):
     """One browser tab of the lab."""
 
@@ -154,7 +162,7 @@ class LabView(LabTabs):
         self._tick += 1
         odd = self._tick % 2 == 1  # the ghost and the trails at half the display rate
         with self.client.atomic():
-            self.arm_a.update(sim.d.qpos)
+            self.arm_a.update(link_angles(sim))
             self.trail_a.add(self.arm_a.ee_position(), send=odd)
             ref = sim.reference(sim.t)
             joint = ref.q_d is not None
@@ -172,7 +180,7 @@ class LabView(LabTabs):
                 self.trail_d.add(ref.X_d, send=odd)
             self.arm_b.visible = sim_b is not None
             if sim_b is not None:
-                self.arm_b.update(sim_b.d.qpos)
+                self.arm_b.update(link_angles(sim_b))
                 self.trail_b.add(self.arm_b.ee_position(), send=odd)
             pay = s.scenario["payload"]
             for which in ("true", "believed"):

@@ -1,0 +1,183 @@
+"""The lab's generated panels and live edits against the running laws and the plant.
+
+A choice that selects the gains (``gain_form`` ...) hides exactly the fields the law then
+ignores; the friction edit lands on the dofs ``build_robot`` puts friction on (the motors of a
+flexible-joint arm); a torque-limit edit keeps the scenario's weighting; every input of a tab
+has a hover hint, with the symbol and the unit where the label has one.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from app.lab.gui import SWITCHES, ParamPanel, hidden_fields
+from app.lab.presets import default_scenario_dict, default_trajectory
+from app.lab.session import LabSession
+from controllers.base import controller_classes, param_specs, params_to_dict
+from scenes.robots import build_robot
+from scenes.scenario import load_scenario, scenario_from_dict, scenario_to_dict
+from scenes.simulation import Simulation
+
+
+class FakeWidget:
+    def __init__(self, lab: str, hint: str | None, value: Any) -> None:
+        self.label, self.hint, self.value, self.visible = lab, hint, value, True
+
+    def on_update(self, cb: Any) -> None:
+        pass
+
+    def remove(self) -> None:
+        pass
+
+
+class FakeGui:
+    def __getattr__(self, name: str) -> Any:
+        def add(lab: str, *args: Any, hint: str | None = None, **kw: Any) -> FakeWidget:
+            return FakeWidget(lab, hint, kw.get("initial_value", args[0] if args else None))
+
+        return add
+
+
+def shown_fields(cls: type, values: dict[str, Any]) -> set[str]:
+    panel = ParamPanel(FakeGui(), cls, 2, values, lambda n, v: None, print)
+    return {n for n, hs in panel.handles.items() if any(w.visible for w in hs)}
+
+
+def other_value(spec: Any, current: Any, k: int = 0) -> float:
+    """A valid value of a number field other than ``current`` (inside its slider range)."""
+    lo, hi = spec.slider
+    cur = current[0] if isinstance(current, list | tuple) else current
+    for f in (0.37, 0.61, 0.83, 0.21)[k:]:
+        v = lo + f * (hi - lo)
+        if v != cur and spec.bounds[0] <= v <= spec.bounds[1]:
+            return v
+    raise AssertionError(f"no other value for {spec}")
+
+
+def switch_scenario(cls: type) -> Any:
+    """planar2 off its reference (q0 = home + 0.05), an unknown 0.5 kg payload, no limits."""
+    sc = default_scenario_dict("planar2")
+    if cls.reference == "task":
+        sc["trajectory"] = default_trajectory("task", "planar2")
+    sc["initial"] = {"q": [0.05, 0.05]}
+    sc["payload"]["true"]["mass"] = 0.5
+    sc["controller"] = {"name": cls.name, "params": {}}
+    return scenario_from_dict(sc)
+
+
+def torques(sc: Any, name: str, params: dict[str, Any], steps: int = 30) -> np.ndarray:
+    sim = Simulation(sc, controller=name, params=params)
+    for _ in range(steps):
+        if not sim.step():  # a value that blows the law up is a value it reads
+            break
+    tr = sim.trace
+    return np.concatenate([tr.tau_cmd.ravel(), np.nan_to_num(tr.V, nan=-1.0), [sim.k]])
+
+
+def test_switches_hide_exactly_the_fields_the_running_law_ignores():
+    """For every registered law with a switch (gain_form, rho_form, task, base) and every
+    choice: changing a field the panel hides leaves the commanded torque and V of a 30-step run
+    unchanged, bit for bit; changing a field listed for the active choice changes them."""
+    checked = 0
+    for cls in controller_classes():
+        specs = param_specs(cls.Params)
+        switches = [s for s, sp in specs.items() if sp.choices and s in SWITCHES]
+        if not switches:
+            continue
+        sc = switch_scenario(cls)
+        defaults = params_to_dict(cls.Params())
+        for switch in switches:
+            forms = SWITCHES[switch]
+            missing = set(specs[switch].choices or ()) - set(forms)
+            assert not missing, f"{cls.name}.{switch}: add {missing} to app.lab.gui.SWITCHES"
+            listed = {n for names in forms.values() for n in names if n in specs}
+            numbers = [
+                n
+                for n, sp in specs.items()
+                if not sp.choices and not isinstance(defaults[n], bool | int) and n not in listed
+            ]
+            used_by: dict[str, set[str]] = {n: set() for n in numbers}
+            for form in specs[switch].choices or ():
+                # the listed fields off their defaults, so that each can show its effect
+                base = {switch: form, **{n: other_value(specs[n], defaults[n]) for n in listed}}
+                shown = shown_fields(cls, base)
+                assert hidden_fields(base) & listed == listed - shown, (cls.name, form)
+                ref = torques(sc, cls.name, base)
+                for n in sorted(listed):
+                    out = torques(sc, cls.name, {**base, n: other_value(specs[n], base[n], 1)})
+                    same = bool(np.array_equal(out, ref))
+                    where = f"{cls.name} {switch}={form}: {n}"
+                    if n in shown:
+                        assert n in forms[form] and not same, f"{where} is shown but unused"
+                    else:
+                        assert same, f"{where} is hidden but changes the torque"
+                    checked += 1
+                for n in numbers:  # the other number fields, to find unlisted dependences
+                    out = torques(sc, cls.name, {**base, n: other_value(specs[n], defaults[n])})
+                    if not np.array_equal(out, ref):
+                        used_by[n].add(form)
+            if switch == "base":  # another law runs: which hypotheses matter by t = 30 ms
+                continue  # depends on that law's transient, not on what it reads
+            for n, used in used_by.items():  # read under some choices only: must be listed
+                assert used in (set(), set(specs[switch].choices or ())), (
+                    f"{cls.name}: {n} is read only under {switch} = {sorted(used)}: "
+                    "list it in app.lab.gui.SWITCHES"
+                )
+    assert checked >= 40, checked
+
+
+def test_passivity_panels_show_k_or_K_as_the_gain_form_says():
+    """The brief's example: the passivity laws show k (K = k·M̂_ii) or K, never both."""
+    for name in ("passivity", "passivity_robust", "passivity_adaptive"):
+        cls = next(c for c in controller_classes() if c.name == name)
+        per_inertia = shown_fields(cls, {})
+        raw = shown_fields(cls, {"gain_form": "raw"})
+        assert "k" in per_inertia and "K" not in per_inertia, name
+        assert "K" in raw and "k" not in raw, name
+        assert {"Lambda", "gain_form"} <= per_inertia & raw
+
+
+# --------------------------------------------------------------------------- plant edits
+
+
+@pytest.mark.parametrize(
+    "source",
+    ["planar2", "scenes/catalog/51_planar2_flexible_motor_pd.toml", "two_mass"],
+)
+def test_live_friction_edit_lands_where_build_robot_puts_friction(source):
+    """The edit changes the same MuJoCo dofs as building the robot with that friction: on the
+    flexible-joint arm the motor hinges (its link hinges only spring)."""
+    if source.endswith(".toml"):
+        sc = scenario_to_dict(load_scenario(source))
+    else:
+        sc = default_scenario_dict(source) if source != "two_mass" else None
+        if sc is None:
+            sc = scenario_to_dict(load_scenario("scenes/catalog/62_two_mass_pd_coupled.toml"))
+    s = LabSession({"scenario": sc, "speed": "max"}, start=False)
+    try:
+        s.set_friction(1.5)
+        s._apply_edits()
+        built = build_robot(s.robot_name, friction=1.5).mj_model.dof_frictionloss
+        np.testing.assert_array_equal(s.sim.m.dof_frictionloss, built)
+        assert built.max() == 1.5
+        assert s.snapshot()["scenario"]["physics"]["friction"] == 1.5
+    finally:
+        s.close()
+
+
+def test_torque_limit_edit_keeps_the_weighting():
+    sc = scenario_to_dict(load_scenario("scenes/catalog/44_planar2_torque_limits_qp.toml"))
+    sc["limits"]["weighting"] = "identity"
+    s = LabSession({"scenario": sc}, start=False)
+    try:
+        s.set_limits("qp", 0.5)
+        s._apply_edits()
+        lim = s.snapshot()["scenario"]["limits"]
+        assert lim == {"torque": "qp", "scale": 0.5, "weighting": "identity"}
+        assert s.sim.torque_weighting == "identity" and s.sim.torque_mode == "qp"
+        np.testing.assert_allclose(s.sim.tau_limit, 0.5 * s.sim.robot.effort_limit)
+    finally:
+        s.close()
