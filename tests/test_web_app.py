@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import html
 import io
+import json
 import re
 import time
 from pathlib import Path
@@ -524,6 +525,21 @@ def test_progress_is_kept_per_student(app):
     assert "01_pd_gravity_offset" in pa["opened"]
     assert pa["answered"]["01_pd_gravity_offset/quarter"]["prediction"] == "¼"
     assert pb == {"opened": {}, "presets": {}, "answered": {}}
+
+    # the pages carry it (lessons.js merges it into the browser's record): each student's own
+    def carried(c: TestClient, slug: str) -> dict:
+        page = c.get(f"/lessons/{slug}").text
+        m = re.search(r'<script type="application/json" id="motionlab-progress">(.*?)</', page)
+        assert m and "data-progress-key=" in page
+        return json.loads(m.group(1))
+
+    assert carried(a, "05_robust")["answered"]["01_pd_gravity_offset/quarter"]["prediction"] == "¼"
+    assert carried(b, "05_robust") == {"opened": {}, "presets": {}, "answered": {}}
+    ka = re.search(r'data-progress-key="(\w+)"', a.get("/lessons/").text).group(1)
+    kb = re.search(r'data-progress-key="(\w+)"', b.get("/lessons/").text).group(1)
+    assert ka != kb  # one student's marks never show for another in the same browser
+    page = client(app).get("/lessons/05_robust").text  # not joined: nothing carried
+    assert 'id="motionlab-progress"' not in page and "data-progress-key" not in page
 
 
 def test_health(app):

@@ -142,6 +142,8 @@ def _site(request: Request, v: Viewer) -> Any:
         lessons_url="/lessons",
         progress_url="/api/progress" if v.is_student else "",
         lab_link=link,
+        progress=r.store.progress(int(sid)) if v.is_student and sid is not None else None,
+        progress_key=f"s{sid}" if v.is_student and sid is not None else "",
     )
 
 

@@ -37,13 +37,18 @@ The lab is an ``<iframe>`` beside the text; a preset's URL is :func:`lab_url` �
 the lab (``app.lab.share``) for the preset's state. Progress (lessons opened, presets run,
 predictions made) is kept in the browser's localStorage by ``static/lessons/lessons.js`` and,
 when the page is rendered with ``progress_url``, also POSTed there as JSON events
-``{"kind": "opened"|"preset"|"answered", "lesson": slug, "id": …, "prediction": …}``.
+``{"kind": "opened"|"preset"|"answered", "lesson": slug, "id": …, "prediction": …}``. A page
+rendered with ``Site.progress`` (what the server kept for a signed-in student) carries it as
+``<script type="application/json" id="motionlab-progress">``; lessons.js merges it into the
+browser's copy, kept under a key of that student (``Site.progress_key``), so progress follows a
+student to another browser and one student's marks never show for another on a shared machine.
 """
 
 from __future__ import annotations
 
 import copy
 import functools
+import json
 import math
 import os
 import re
@@ -471,6 +476,10 @@ class Site:
     # state → the lab's address for it; the classroom front sets this (app.web.labs places
     # each student's lab); None: a share link on lab_base
     lab_link: Callable[[dict[str, Any]], str] | None = None
+    # the server's record of the student's progress (app.store.Store.progress), merged into the
+    # browser's; and the localStorage key suffix it is kept under ("" : the anonymous key)
+    progress: Mapping[str, Any] | None = None
+    progress_key: str = ""
 
     def lesson_href(self, slug: str) -> str:
         return f"{self.lessons_url}/{slug}"
@@ -599,9 +608,23 @@ def _page(title: str, body_class: str, body: str, site: Site, data: str = "") ->
         f"<title>{escape(title)}</title>"
         f'<link rel="stylesheet" href="{s}/css/lessons.css">'
         f'<script src="{s}/lessons/lessons.js" defer></script></head>'
-        f'<body class="{body_class}" data-progress-url="{escape(site.progress_url)}"{data}>'
+        f'<body class="{body_class}" data-progress-url="{escape(site.progress_url)}"'
+        f"{_progress_key_attr(site)}{data}>{_progress_script(site)}"
         f"{body}</body></html>\n"
     )
+
+
+def _progress_key_attr(site: Site) -> str:
+    return f' data-progress-key="{escape(site.progress_key)}"' if site.progress_key else ""
+
+
+def _progress_script(site: Site) -> str:
+    """The server's progress as JSON in the page (``</`` written ``<\\/``: it cannot end the
+    script element)."""
+    if site.progress is None:
+        return ""
+    text = json.dumps(site.progress, ensure_ascii=True, allow_nan=False).replace("</", "<\\/")
+    return f'<script type="application/json" id="motionlab-progress">{text}</script>'
 
 
 def render_lesson(
@@ -643,7 +666,8 @@ def render_lesson(
 
 
 def render_index(lessons: list[Lesson] | None = None, site: Site | None = None) -> str:
-    """The list of lessons, in course order, with a progress mark per lesson (from the browser)."""
+    """The list of lessons, in course order, with a progress mark per lesson (lessons.js: from
+    the browser's record, merged with the server's when the page carries it)."""
     site = site or Site()
     lessons = lessons if lessons is not None else load_lessons()
     items = "".join(

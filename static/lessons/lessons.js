@@ -4,6 +4,9 @@
 //   {opened: {slug: iso}, presets: {"slug/id": iso}, answered: {"slug/id": {prediction, at}}}
 // and, when <body data-progress-url="..."> is set, each event is POSTed there as JSON:
 //   {kind: "opened" | "preset" | "answered", lesson, id, prediction, at}
+// A signed-in student's page names a key (<body data-progress-key="s12">: stored under
+// "motionlab.progress.v1.s12") and carries what the server kept, in the same shape, in
+// <script type="application/json" id="motionlab-progress">; it is merged in on load.
 // The lab may tell the page that a run is over with
 //   parent.postMessage({type: "motionlab:run-finished"}, "*")
 // otherwise the answer of a prediction shows after the run's duration at its speed.
@@ -11,9 +14,13 @@
   "use strict";
   var KEY = "motionlab.progress.v1";
 
+  function storageKey() {
+    var k = document.body && document.body.getAttribute("data-progress-key");
+    return k ? KEY + "." + k : KEY;
+  }
   function load() {
     try {
-      var p = JSON.parse(localStorage.getItem(KEY) || "{}");
+      var p = JSON.parse(localStorage.getItem(storageKey()) || "{}");
       p.opened = p.opened || {}; p.presets = p.presets || {}; p.answered = p.answered || {};
       return p;
     } catch (e) {
@@ -21,7 +28,17 @@
     }
   }
   function save(p) {
-    try { localStorage.setItem(KEY, JSON.stringify(p)); } catch (e) { /* private mode */ }
+    try { localStorage.setItem(storageKey(), JSON.stringify(p)); } catch (e) { /* private mode */ }
+  }
+  function mergeServer() {
+    var el = document.getElementById("motionlab-progress"), s;
+    if (!el) return;
+    try { s = JSON.parse(el.textContent); } catch (e) { return; }
+    var p = load();
+    ["opened", "presets", "answered"].forEach(function (kind) {
+      Object.keys(s[kind] || {}).forEach(function (k) { if (!p[kind][k]) p[kind][k] = s[kind][k]; });
+    });
+    save(p);
   }
   function report(event) {
     var url = document.body.getAttribute("data-progress-url");
@@ -93,6 +110,7 @@
     newtab = document.getElementById("lab-newtab");
     title = document.getElementById("lab-title");
     var lesson = document.body.getAttribute("data-lesson");
+    mergeServer();
     var p = load();
     if (lesson) record("opened", lesson, "page");
     document.querySelectorAll(".tryit-button").forEach(function (b) {
