@@ -3,8 +3,9 @@ grade table, and durability — the real server process is killed with SIGKILL w
 submissions are in flight, and after a restart every acknowledged submission is there and gets
 graded.
 
-Set MOTIONLAB_TEST_DATABASE_URL (e.g. postgresql+psycopg://…) to run the round trip on another
-database too; without it that test is skipped (no PostgreSQL on the test machines).
+Set MOTIONLAB_TEST_DATABASE_URL (e.g. postgresql+psycopg://…) to run the round trip on another,
+existing database too; without it that test is skipped. tests/test_store_postgres.py runs the
+round trip and the grading flow on a throwaway PostgreSQL server of its own.
 """
 
 from __future__ import annotations
