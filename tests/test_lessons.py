@@ -113,8 +113,7 @@ def test_lesson_renders_with_math_blocks_and_no_raw_tex(slug: str) -> None:
     exercises = lesson.blocks_of("exercise")
     assert len(exercises) >= 2
     assert any(e.header.get("breaks") for e in exercises), "an exercise that breaks an assumption"
-    if slug != "00_introduction":
-        assert lesson.blocks_of("proof"), "the proof sketch of the lesson's theorem"
+    assert lesson.blocks_of("proof"), "the proof sketch of the lesson's theorem"
     assert page.count('class="predict"') == 1 and 'class="answer" hidden' in page
     assert page.count('class="exercise"') == len(exercises)
     assert 'id="lab-frame"' in page  # the lab panel beside the text
@@ -378,6 +377,36 @@ def _claim_13(state: dict, tr: Trace) -> None:
     early = x2[(t >= 1.8) & (t < 2.6)].max()
     late = x2[(t >= 2.6) & (t < 3.4)].max()
     assert 6.0 < late / early < 15.0, late / early
+
+
+def test_introduction_text_is_what_its_presets_show() -> None:
+    """The numbers the introduction's prose quotes about its demonstrations (besides the
+    predict answer checked in CLAIMS)."""
+    intro = {p.id: p for p in BY_SLUG["00_introduction"].presets}
+
+    def trace(pid: str) -> Trace:
+        return _run(lessons_mod.preset_state(intro[pid]))
+
+    # property 1: folded, the shoulder is within 10 % in ~0.4 s, stretched in ~0.65 s, and
+    # with less overshoot
+    reach, over = {}, {}
+    for pid in ("stretched", "folded"):
+        tr = trace(pid)
+        t, e = np.asarray(tr.t), np.asarray(tr.e)[:, 0]
+        reach[pid] = float(t[np.argmax(np.abs(e) <= 0.1)])
+        over[pid] = float(e.max())  # the step starts at e = -1: overshoot is e > 0
+    assert 0.35 < reach["folded"] < 0.5 and 0.6 < reach["stretched"] < 0.7, reach
+    assert over["folded"] < 0.6 * over["stretched"], over
+    # property 3: V rises while the 0.1 s pulse at t = 1.5 s does work, then only falls
+    tr = trace("push")
+    t, V = np.asarray(tr.t), np.asarray(tr.V)
+    i0, i1 = np.searchsorted(t, 1.5), np.searchsorted(t, 1.6)
+    assert V[i1] - V[i0] > 100 * V[i0]
+    assert np.diff(V[i1 + 20 :]).max() <= 1e-9 * V.max()
+    # property 4: doubling the unknown payload roughly doubles the sag
+    sag1 = _final_err(trace("payload1"))
+    sag2 = _final_err(trace("payload2"))
+    assert 1.8 < sag2 / sag1 < 2.4, sag2 / sag1
 
 
 def _catalog(name: str) -> dict:
