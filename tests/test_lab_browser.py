@@ -115,6 +115,33 @@ def test_page_loads_from_this_machine_and_the_arm_renders(page):
     assert page.session.sim.status == "ok"
 
 
+def hover_input(pg, label: str) -> None:
+    """Hover the input of the control with this label (viser shows its hint then)."""
+    for_id = pg.locator("label", has_text=label).first.get_attribute("for")
+    pg.locator(f"[id='{for_id}']").first.hover(force=True)
+
+
+def tooltips(pg) -> list[str]:
+    return pg.evaluate(
+        "() => Array.from(document.querySelectorAll('.mantine-Tooltip-tooltip'))"
+        ".map(e => e.textContent)"
+    )
+
+
+def test_hover_hints_give_the_symbol_and_its_meaning(page):
+    """Hovering a gain's slider shows "K_D — derivative gain (...), N·m·s/rad"; the
+    torque-limit mode's hint explains qp too."""
+    page.get_by_role("tab", name="Gains").click(force=True)
+    hover_input(page, "K_D [N·m·s/rad]")
+    page.get_by_text("K_D — derivative gain").first.wait_for(timeout=10_000)
+    tip = next(t for t in tooltips(page) if t.startswith("K_D — "))
+    assert tip.endswith(", N·m·s/rad"), tip
+    shot(page, "hover_hint")
+    page.get_by_role("tab", name="Run").click(force=True)
+    hover_input(page, "torque limits")
+    page.get_by_text("qp: the torque within the limits").first.wait_for(timeout=10_000)
+
+
 def test_choosing_a_controller_changes_the_gain_panel(page):
     page.get_by_role("tab", name="Gains").click(force=True)
     page.get_by_text("K_P [N·m/rad]").first.wait_for(timeout=10_000)

@@ -181,3 +181,65 @@ def test_torque_limit_edit_keeps_the_weighting():
         np.testing.assert_allclose(s.sim.tau_limit, 0.5 * s.sim.robot.effort_limit)
     finally:
         s.close()
+
+
+# --------------------------------------------------------------------------- hover hints
+
+INPUTS = (
+    "GuiSliderMessage",
+    "GuiNumberMessage",
+    "GuiVector3Message",
+    "GuiDropdownMessage",
+    "GuiCheckboxMessage",
+    "GuiTextMessage",
+    "GuiButtonMessage",
+    "GuiButtonGroupMessage",
+)
+
+
+def test_every_generated_gain_hint_gives_symbol_meaning_and_unit():
+    from app.lab.gui import hint, symbol
+
+    for cls in controller_classes():
+        panel = ParamPanel(FakeGui(), cls, 2, {}, lambda n, v: None, print)
+        for name, spec in param_specs(cls.Params).items():
+            assert spec.help.strip(), f"{cls.name}.{name} has no help: its hint would be empty"
+            for w in panel.handles[name]:
+                assert w.hint == hint(name, spec.help, spec.unit), (cls.name, name)
+                assert w.hint.startswith(f"{symbol(name)} — {spec.help}")
+                if spec.unit:
+                    assert w.hint.endswith(f", {spec.unit}")
+
+
+def test_every_input_of_a_tab_has_a_hover_hint_with_symbol_and_unit():
+    """Every control of a freshly opened tab (the real viser messages) has a hint; a control
+    whose label carries a unit has the "symbol — meaning, unit" form; the torque-limit hint
+    says what each mode does, qp included."""
+    from app.lab.server import LabServer
+    from app.lab.tabs import LIMIT_HELP
+    from app.lab.wsclient import ClientPool, wait_until
+    from scenes.scenario import TORQUE_LIMIT_MODES
+
+    server = LabServer("127.0.0.1", 0)
+    pool = ClientPool()
+    try:
+        tab = pool.connect(server.url)
+        wait_until(lambda: server.opened > 0, 10, "the session")
+        tab.find("K_P [N·m/rad]")  # the gain panel has arrived
+        tab.find("t0 [s]")  # and the trajectory editor
+        inputs = [el for el in list(tab.gui.values()) if el["type"] in INPUTS]
+        assert len(inputs) > 30
+        for el in inputs:
+            lab, h = str(el["props"].get("label")), el["props"].get("hint")
+            assert h, f"{lab!r} has no hover hint"
+            if "[" in lab and not lab.endswith("[–]"):
+                unit = lab[lab.index("[") + 1 : lab.rindex("]")]
+                assert " — " in h and h.endswith(f", {unit}"), (lab, h)
+        limits = next(el for el in inputs if el["props"].get("label") == "torque limits")
+        assert set(LIMIT_HELP) == set(TORQUE_LIMIT_MODES)
+        for mode in TORQUE_LIMIT_MODES:
+            assert f"{mode}: {LIMIT_HELP[mode]}" in limits["props"]["hint"]
+        assert "qp:" in limits["props"]["hint"]
+    finally:
+        pool.close()
+        server.stop()

@@ -25,6 +25,21 @@ STATUS_HZ = 10.0
 PAYLOAD_MAX = {"planar2": 5.0, "pendulum": 5.0, "double_pendulum": 0.5, "ur5": 5.0, "panda": 3.0}
 RATES = ("physics rate", "500 Hz", "250 Hz", "100 Hz", "50 Hz", "20 Hz")
 _PNG_LOCK = threading.Lock()  # matplotlib's pyplot is not thread-safe
+# What each torque-limit mode does (scenes/scenario.py TORQUE_LIMIT_MODES; a test checks that
+# every mode is here and in the dropdown's hint).
+LIMIT_HELP = {
+    "none": "ideal actuators, the commanded torque is applied",
+    "clip": "each joint's torque saturates at its effort limit",
+    "qp": (
+        "the torque within the limits closest to the command, weighted by M̂⁻ᵀM̂⁻¹ "
+        "(the closest joint acceleration; the scenario's limits.weighting)"
+    ),
+}
+
+
+def limits_hint() -> str:
+    return "; ".join(f"{m}: {LIMIT_HELP[m]}" for m in TORQUE_LIMIT_MODES)
+
 
 CSS = """<style>
 /* readable at a projector's distance */
@@ -110,9 +125,15 @@ class LabTabs:
         self.status = gui.add_markdown("starting…")
         self.alarm = gui.add_markdown("", visible=False)
         self.notice = gui.add_markdown("", visible=False)
-        self.run_buttons = gui.add_button_group("Run", ("Run", "Pause", "Step", "Reset"))
+        self.run_buttons = gui.add_button_group(
+            "Run",
+            ("Run", "Pause", "Step", "Reset"),
+            hint="Run or Pause the simulation, Step one control period, Reset to t = 0",
+        )
         self.run_buttons.on_click(self._guard(self._on_run))
-        self.speed = gui.add_button_group("Speed", tuple(SPEEDS))
+        self.speed = gui.add_button_group(
+            "Speed", tuple(SPEEDS), hint="simulated time per wall-clock second (max: flat out)"
+        )
         self.speed.on_click(self._guard(lambda e: self.session.set_speed(e.target.value)))
         self.push_btn = gui.add_button("Push the arm", hint="a torque impulse on every joint")
         self.push_btn.on_click(
@@ -124,9 +145,15 @@ class LabTabs:
                 "Robot", tuple(get_robot_spec(r).title for r in ROBOTS), hint="the arm to control"
             )
             self.robot_dd.on_update(self._guard(self._on_robot))
-            self.preset_dd = gui.add_dropdown("Scenario", ("(edited)", *self.presets))
+            self.preset_dd = gui.add_dropdown(
+                "Scenario",
+                ("(edited)", *self.presets),
+                hint="a prepared experiment from the catalog, grouped by topic",
+            )
             self.preset_dd.on_update(self._guard(self._on_preset))
-            self.ctrl_dd = gui.add_dropdown("Controller", tuple(self.menu))
+            self.ctrl_dd = gui.add_dropdown(
+                "Controller", tuple(self.menu), hint="the control law, grouped by family"
+            )
             self.ctrl_dd.on_update(
                 self._guard(lambda e: self.session.set_controller("a", self.menu[e.target.value]))
             )
@@ -138,11 +165,15 @@ class LabTabs:
         with tabs.add_tab("Plant"):
             self._build_plant_tab()
         with tabs.add_tab("Reference"):
-            self.traj_dd = gui.add_dropdown("Trajectory", tuple(TRAJECTORIES))
+            self.traj_dd = gui.add_dropdown(
+                "Trajectory", tuple(TRAJECTORIES), hint="the kind of reference q_d(t) or X_d(t)"
+            )
             self.traj_dd.on_update(self._guard(lambda e: self._traj_fields(e.target.value, {})))
             self.traj_folder = gui.add_folder(None)
             self.traj_inputs: dict[str, Any] = {}
-            self.traj_apply = gui.add_button("Apply the trajectory")
+            self.traj_apply = gui.add_button(
+                "Apply the trajectory", hint="the new reference starts now, from where it is"
+            )
             self.traj_apply.on_click(self._guard(self._on_traj_apply))
         with tabs.add_tab("Run"):
             self._build_run_tab()
@@ -153,7 +184,9 @@ class LabTabs:
                 hint="the same scenario, run at the same time (purple arm and curves)",
             )
             self.cmp_box.on_update(self._guard(self._on_compare))
-            self.cmp_dd = gui.add_dropdown("Second controller", tuple(self.menu))
+            self.cmp_dd = gui.add_dropdown(
+                "Second controller", tuple(self.menu), hint="the law drawn as the purple arm"
+            )
             self.cmp_dd.on_update(
                 self._guard(lambda e: self.session.set_controller("b", self.menu[e.target.value]))
             )
@@ -225,7 +258,7 @@ class LabTabs:
             5.0,
             0.05,
             0.0,
-            hint="Coulomb friction in every plant joint, N·m (no controller models it)",
+            hint="F_c — Coulomb friction in every plant joint (no controller models it), N·m",
         )
         self.friction.on_update(
             self._guard(lambda e: self.session.set_friction(float(e.target.value)))
@@ -239,13 +272,18 @@ class LabTabs:
             100.0,
             5.0,
             30.0,
-            hint="strength of the push: a share of each joint's effort limit, for 0.1 s",
+            hint="push — torque on each joint for 0.1 s as a share of its limit, % effort limit",
         )
 
     def _build_run_tab(self) -> None:
         gui = self.gui
         self.duration = gui.add_number(
-            "duration [s]", 10.0, min=0.1, max=600.0, step=0.5, hint="the run stops at this time"
+            "duration [s]",
+            10.0,
+            min=0.1,
+            max=600.0,
+            step=0.5,
+            hint="T — duration of the run (it stops at this time), s",
         )
         self.duration.on_update(
             self._guard(lambda e: self.session.set_duration(float(e.target.value)))
@@ -253,10 +291,15 @@ class LabTabs:
         self.limit_dd = gui.add_dropdown(
             "torque limits",
             TORQUE_LIMIT_MODES,
-            hint="none: ideal actuators; clip: saturate at the effort limits",
+            hint=limits_hint(),
         )
         self.limit_scale = gui.add_slider(
-            "limit scale [–]", 0.05, 2.0, 0.05, 1.0, hint="multiplies the robot's effort limits"
+            "limit scale [–]",
+            0.05,
+            2.0,
+            0.05,
+            1.0,
+            hint="limit scale — the effort limits used are this × the robot's, –",
         )
         for w in (self.limit_dd, self.limit_scale):
             w.on_update(
@@ -300,19 +343,25 @@ class LabTabs:
         gui.add_markdown(
             "A link or a code reopens the lab in this robot, scenario, controller and gains."
         )
-        self.share_btn = gui.add_button("Make a link")
+        self.share_btn = gui.add_button(
+            "Make a link", hint="a link and a code for the current state (below)"
+        )
         self.share_btn.on_click(self._guard(self._on_share))
         self.link_txt = gui.add_text("link", "", hint="copy this address: it opens the same lab")
         self.code_txt = gui.add_text("code", "", hint="the same state as a code to paste below")
-        self.load_txt = gui.add_text("paste a code", "")
-        self.load_btn = gui.add_button("Open the code")
+        self.load_txt = gui.add_text("paste a code", "", hint="a code made with Make a link")
+        self.load_btn = gui.add_button("Open the code", hint="restarts the lab in that state")
         self.load_btn.on_click(
             self._guard(lambda e: self.session.load_state(decode_state(self.load_txt.value)))
         )
         gui.add_markdown("**Last run** (the newest 20 s at most)")
-        self.csv_btn = gui.add_button("Download the trace (CSV)")
+        self.csv_btn = gui.add_button(
+            "Download the trace (CSV)", hint="t, q, q_d, e, τ, V ... of the last run"
+        )
         self.csv_btn.on_click(self._guard(self._on_csv))
-        self.png_btn = gui.add_button("Download the plots (PNG)")
+        self.png_btn = gui.add_button(
+            "Download the plots (PNG)", hint="V(t), the error and the torques of the last run"
+        )
         self.png_btn.on_click(self._guard(self._on_png))
 
     # ------------------------------------------------------------------ callbacks
@@ -411,7 +460,7 @@ class LabTabs:
                 w = self.gui.add_text(
                     lg.label(f.name, unit),
                     lg.format_value(values.get(f.name)),
-                    hint=f"{f.name} — {f.metadata['help']} (empty: the default)",
+                    hint=lg.hint(f.name, f"{f.metadata['help']} (empty: the default)", unit),
                 )
                 self.traj_inputs[f.name] = w
 
