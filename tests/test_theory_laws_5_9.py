@@ -91,6 +91,11 @@ def balance(sim: Simulation) -> tuple[np.ndarray, float]:
     return resid, float(np.trapezoid(np.abs(tr.Vdot_bound), tr.t))
 
 
+def step_excess(tr, bound: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """ΔV − ∫ bound dt over each control period (trapezoid): ≤ 0 wherever V̇ ≤ bound held."""
+    return np.diff(tr.V) - 0.5 * (bound[1:] + bound[:-1]) * np.diff(tr.t)
+
+
 def M_along(sim: Simulation) -> np.ndarray:
     """The true M(q) the arm went through (every 10th sample): (N, n, n)."""
     return np.array([sim.robot.truth.M(q) for q in sim.trace.q[::10]])
@@ -122,6 +127,21 @@ def test_law5_x_ends_inside_the_predicted_ball_while_the_assumption_holds(name: 
     assert ct.trace.V[late(ct)].max() > level
 
 
+@pytest.mark.parametrize("name", ["24_planar2_robust_id", "27_ur5_robust_id"])
+def test_law5_Vdot_stays_below_the_bound_on_the_plant(name: str) -> None:
+    """V̇ ≤ −xᵀQx + ρε/2 on MuJoCo, one control period at a time: no period's rise of V
+    exceeds the integral of the bound (measured margin at least 6.4e-3 and 1.9e-3 per second,
+    planar2 and UR5). The layer's term ρε/2 is not idle: against −xᵀQx alone 77 % and 100 %
+    of the periods overshoot (inside the layer δa is too weak to beat every η)."""
+    sim = run(name)
+    tr = sim.trace
+    assert np.all(tr.signals["assumption_ok"] == 1.0)
+    assert step_excess(tr, tr.Vdot_bound).max() <= 0.0
+    assert not tr.violations().any()
+    without_layer = step_excess(tr, -(x_norm(sim) ** 2))
+    assert np.mean(without_layer > 0.0) > 0.5
+
+
 def test_law5_eps0_chatters_and_a_boundary_layer_does_not() -> None:
     smooth, chatter = run("24_planar2_robust_id"), run("25_planar2_robust_id_chattering")
     eps_c = smooth.controller.chatter_epsilon(smooth.control_dt)
@@ -133,6 +153,13 @@ def test_law5_eps0_chatters_and_a_boundary_layer_does_not() -> None:
     # all three track: chattering is the price, not instability
     for sim in (smooth, chatter, thin):
         assert x_norm(sim)[late(sim)].max() < 0.05
+    # the same on the UR5 (catalog 27, ε = 0.001 > chatter_epsilon = 4.2e-4): measured 2 and
+    # 490 reversals per second, both tracking (late ‖x‖ 0.023 with ε = 0)
+    ur5, ur5_sharp = run("27_ur5_robust_id"), run("27_ur5_robust_id", epsilon=0.0)
+    assert ur5.controller.params.epsilon > 2 * ur5.controller.chatter_epsilon(ur5.control_dt)
+    assert reversal_rate(ur5) < 5.0
+    assert reversal_rate(ur5_sharp) > 100.0
+    assert x_norm(ur5_sharp)[late(ur5_sharp)].max() < 0.05
 
 
 def test_law5_the_monitor_flags_a_bound_that_is_too_small() -> None:
@@ -225,6 +252,28 @@ def test_law6_noisy_finite_difference_acceleration_degrades_the_estimate() -> No
     assert fd.trace.V[-1] > exact.trace.V[-1]
 
 
+def test_law6_noisy_finite_difference_acceleration_breaks_the_ur5_run() -> None:
+    """Catalog 37 (UR5) with 0.02 rad/s of velocity noise (≈ 20 rad/s² on a differenced q̈).
+
+    Measured: with the plant's q̈ the same noise leaves the estimate converging (error on the
+    identifiable directions 2.02 → 1.16, V ends at 0.56 V(0)); differencing the noisy q̇ drives
+    θ̂ away (error 13.9) until the arm diverges at t = 6.6 s. At 0.005 rad/s the two runs end
+    alike (1.11 vs 1.19): how much noise the scheme takes depends on γ and the arm.
+    """
+    noisy = {"noise": {"dq_std": 0.02}}
+    sc = scenario_to_dict(load_scenario("37_ur5_adaptive_id"))
+    sc.update(noisy)
+    sc["controller"]["params"]["acceleration"] = "finite_difference"
+    fd = Simulation(scenario_from_dict(sc)).run()
+    exact = run("37_ur5_adaptive_id", changes=noisy)
+    e_ex = exact.trace.signals["theta_err_identifiable"]
+    assert exact.trace.V[-1] < 0.8 * exact.trace.V[0] and e_ex[-1] < 0.7 * e_ex[1]
+    assert fd.status == "diverged", fd.message
+    e_fd = fd.signals["theta_err_identifiable"]
+    assert np.nanmax(e_fd) > 5.0 * e_ex[-1]
+    assert np.nanmax(fd.V) > 10.0 * fd.V[0]
+
+
 def test_law6_needs_the_projection_on_a_planar_arm() -> None:
     d = scenario_to_dict(load_scenario("28_planar2_adaptive_id"))
     d["controller"]["params"]["projection"] = False
@@ -299,6 +348,10 @@ def test_law8_ultimately_bounded_with_the_predicted_bound(robot: str) -> None:
     s = sim.trace.signals
     assert np.all(s["assumption_ok"] == 1.0)
     assert s["theta_err_norm"].max() <= sim.controller.params.rho
+    # the monitor is the real ‖θ0 − θ‖: the believed model's θ against the plant's
+    true_err = np.linalg.norm(sim.robot.nominal.theta - sim.robot.truth.theta)
+    assert true_err > 0.5  # kg, kg m, kg m²: a real mismatch (1.06 and 2.02)
+    np.testing.assert_allclose(s["theta_err_norm"], true_err, rtol=1e-12)
     level, radius = law8_bounds(sim)
     L = late(sim)
     assert sim.trace.V[L].max() <= level
@@ -360,6 +413,27 @@ def test_law9_a_set_point_does_not_identify_the_payload() -> None:
     assert np.abs(s["excitation_min_eig"][late(sim)]).max() < 1e-9
     multisine = run("21_planar2_unknown_payload_passivity_adaptive").trace.signals
     assert s["theta_err_identifiable"][-1] > 2 * multisine["theta_err_identifiable"][-1]
+
+
+def test_law9_a_set_point_on_the_ur5_identifies_less_than_the_multisine() -> None:
+    """Catalog 23's UR5 moved to the multi-sine's centre posture in 1 s, then held there.
+
+    e → 0 and V never rises; past the move the excitation level is zero, and θ̂ stops short
+    on the identifiable directions (error 0.22, from 2.02) where the multi-sine gets to 0.07.
+    Holding a posture still weighs the payload: at this one m̂ = 2.000 kg (statics give the
+    mass, as on the planar arm in catalog 35), so the mass alone does not show the difference.
+    """
+    target = [0.0, -1.2, 1.6, -1.97, -1.57, 0.0]
+    hold = {"trajectory": {"type": "quintic", "target": target, "duration": 1.0}}
+    sim = run("23_ur5_unknown_2kg_passivity_adaptive", changes=hold)
+    tr, s = sim.trace, sim.trace.signals
+    assert np.abs(tr.e[-1]).max() < 1e-6
+    assert np.diff(tr.V).max() <= 1e-6 * tr.V[0]
+    assert np.abs(s["excitation_min_eig"][late(sim)]).max() < 1e-9
+    ms = run("23_ur5_unknown_2kg_passivity_adaptive").trace.signals
+    assert ms["excitation_min_eig"][-1] > 0.1
+    assert s["theta_err_identifiable"][-1] > 2.0 * ms["theta_err_identifiable"][-1]
+    assert abs(s["payload_mass_hat"][-1] - 2.0) < 0.01
 
 
 def test_law9_one_posture_reveals_the_mass_but_not_the_centre_of_mass() -> None:
