@@ -455,6 +455,21 @@ def test_dashboard_shows_grades_histogram_and_the_csv_export(app):
     assert mine[0]["attempts"] == "2" and mine[0]["max_score"] == "10"
 
 
+def test_the_csv_export_never_hands_a_spreadsheet_a_formula(app):
+    """Display names are the students' own: one that looks like a formula is exported as
+    text (a leading '), and an unknown assignment filter is a 404, not a stray file name."""
+    names = ['=HYPERLINK("http://x","y")', "+1+2", "-3", "@SUM(A1)"]
+    for name in names:
+        c = join(app, name)
+        graded(app, int(upload(c).headers["location"].rsplit("/", 1)[1]))
+    text = instructor(app).get("/instructor/grades.csv?assignment=quick").text
+    cells = {r["student"] for r in csv.DictReader(io.StringIO(text))}
+    assert {"'" + n for n in names} <= cells
+    assert not [x for x in cells if x.startswith(("=", "+", "-", "@"))]
+    r = instructor(app).get('/instructor/grades.csv?assignment=x"; filename="evil.sh')
+    assert r.status_code == 404 and "no assignment" in txt(r)
+
+
 def test_histogram_bins_scores_in_tenths():
     assert histogram_counts([0.0, 0.05, 0.1, 0.95, 1.0, float("nan")]) == [
         2,

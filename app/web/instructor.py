@@ -2,6 +2,10 @@
 student's latest and best score per assignment, a score histogram, every submission —, "follow
 me", class codes, creating an assignment from a file (with the check's messages) and the CSV
 export of grades.
+
+The CSV's text cells (class code, display name, assignment id) that start with ``=``, ``+``,
+``-``, ``@``, a tab or a carriage return get a leading ``'``: students choose their display
+names, and a spreadsheet would otherwise run ``=HYPERLINK(…)`` as a formula.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, File, Form, Request, UploadFile
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
-from app.web.deps import need_instructor, room
+from app.web.deps import NotFoundError, need_instructor, room
 from app.web.html import escape, histogram_svg, message, page, score_text, table, when
 from app.web.student import _sub_table
 
@@ -216,21 +220,35 @@ async def create_assignment(request: Request, file: Annotated[UploadFile, File()
     return HTMLResponse(page("Added", body, v))
 
 
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def csv_text(value: Any) -> str:
+    """A text cell a spreadsheet shows as text, never evaluates."""
+    text = str(value)
+    return "'" + text if text.startswith(FORMULA_START) else text
+
+
 @router.get("/instructor/grades.csv")
 def grades_csv(request: Request, assignment: str | None = None) -> Response:
     need_instructor(request)
+    r = room(request)
+    grades = r.store.grades()
+    known = {a.id for a in r.assignment_list()} | {g["assignment_id"] for g in grades}
+    if assignment and assignment not in known:  # (the id also names the file: no stray text)
+        raise NotFoundError(f"no assignment {assignment!r}; the dashboard lists them")
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(CSV_COLUMNS)
-    for g in room(request).store.grades():
+    for g in grades:
         if assignment and g["assignment_id"] != assignment:
             continue
         w.writerow(
             [
-                g["class_code"],
-                g["student"],
+                csv_text(g["class_code"]),
+                csv_text(g["student"]),
                 g["student_id"],
-                g["assignment_id"],
+                csv_text(g["assignment_id"]),
                 g["attempts"],
                 f"{g['latest']:.12g}",
                 f"{g['best']:.12g}",
