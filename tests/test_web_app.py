@@ -387,6 +387,35 @@ def test_the_attempt_limit_is_enforced(app):
         graded(app, i)
 
 
+def test_uploads_sent_at_once_cannot_share_the_last_attempt(app):
+    """Eight uploads of one student at the same instant (max_attempts = 3): three accepted."""
+    import threading
+
+    c = join(app, "Racer")
+    clients = [client(app) for _ in range(8)]
+    for k in clients:
+        k.cookies = c.cookies
+    start, codes = threading.Barrier(len(clients)), []
+
+    def send(k: TestClient) -> None:
+        start.wait()
+        codes.append(upload(k))
+
+    threads = [threading.Thread(target=send, args=(k,)) for k in clients]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    accepted = [r for r in codes if r.status_code == 303]
+    refused = [r for r in codes if r.status_code == 400]
+    assert len(accepted) == 3 and len(refused) == 5, [r.status_code for r in codes]
+    assert all("all 3 attempts are used" in txt(r) for r in refused)
+    st = [s for s in app.state.room.store.students() if s["name"] == "Racer"][0]
+    assert len(app.state.room.store.submissions(student_id=st["id"])) == 3
+    for r in accepted:
+        graded(app, int(r.headers["location"].rsplit("/", 1)[1]))
+
+
 def test_the_lab_ticket_submits_for_its_student_only(app):
     c = join(app, "Lab user")
     room = app.state.room
