@@ -11,12 +11,18 @@ web side answers a request only after that. SQLite runs in WAL mode with ``synch
 a committed transaction survives a crash of the process and of the machine (with NORMAL it
 would survive a process crash only). ``tests/test_web_store.py`` kills the server with SIGKILL
 while submissions are in flight and checks that every acknowledged one is there afterwards.
+
+Text from outside (a display name, an uploaded file, a student's exception message, a lesson
+event) may hold a NUL character, which PostgreSQL's text columns refuse (SQLite stores it):
+display names and class codes with control characters are refused with a message, and in
+free text a NUL is stored as U+FFFD (``�``), the same on every database.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import re
 import secrets
 import threading
 import time
@@ -118,6 +124,14 @@ settings = sa.Table(
     sa.Column("key", sa.String(64), primary_key=True),
     sa.Column("value", sa.Text, nullable=False),
 )
+
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def _text(value: Any) -> str:
+    """Free text as every database stores it: NUL (refused by PostgreSQL) → U+FFFD."""
+    return str(value).replace("\x00", "\ufffd")
 
 
 class StoreError(ValueError):
@@ -239,6 +253,10 @@ class Store:
         name = " ".join(name.split())
         if not 1 <= len(name) <= 80:
             raise StoreError("a display name has 1 to 80 characters")
+        if _CONTROL.search(name):
+            raise StoreError("a display name cannot contain control characters")
+        if _CONTROL.search(code):
+            raise StoreError("a class code has letters, digits and '-' only (e.g. ROBOT-24)")
         if self.class_(code) is None:
             raise StoreError(
                 f"no class with the code {code!r}: check the code your instructor gave you"
@@ -342,15 +360,17 @@ class Store:
                 c.execute(
                     assignments.update()
                     .where(assignments.c.id == aid)
-                    .values(title=title, source=source, filename=filename, updated_at=now)
+                    .values(
+                        title=_text(title), source=source, filename=_text(filename), updated_at=now
+                    )
                 )
             else:
                 c.execute(
                     assignments.insert().values(
                         id=aid,
-                        title=title,
+                        title=_text(title),
                         source=source,
-                        filename=filename,
+                        filename=_text(filename),
                         created_by=by,
                         created_at=now,
                         updated_at=now,
@@ -407,8 +427,8 @@ class Store:
                         assignment_id=assignment_id,
                         kind=kind,
                         origin=origin,
-                        filename=filename,
-                        body=body,
+                        filename=_text(filename),
+                        body=_text(body),
                         created_at=time.time(),
                         status="queued",
                         message="",
@@ -421,7 +441,7 @@ class Store:
             c.execute(
                 submissions.update()
                 .where(submissions.c.id == sub_id)
-                .values(status=status, message=message)
+                .values(status=status, message=_text(message))
             )
 
     def set_result(
@@ -439,7 +459,7 @@ class Store:
                     status=result["status"],
                     score=float(result.get("score") or 0.0),
                     max_score=float(result.get("max_score") or 0.0),
-                    message=str(result.get("message", ""))[:4000],
+                    message=_text(result.get("message", ""))[:4000],
                     result=json.dumps(result, allow_nan=False, default=str),
                     graded_at=time.time(),
                 )
@@ -534,9 +554,9 @@ class Store:
                 progress.insert().values(
                     student_id=student_id,
                     kind=kind,
-                    lesson=lesson[:120],
-                    item=item[:120],
-                    prediction=None if prediction is None else prediction[:2000],
+                    lesson=_text(lesson)[:120],
+                    item=_text(item)[:120],
+                    prediction=None if prediction is None else _text(prediction)[:2000],
                     at=time.time(),
                 )
             )

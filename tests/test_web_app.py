@@ -158,6 +158,8 @@ def test_join_with_a_code_sets_a_session_and_a_resume_code_signs_in_again(app):
     assert "Welcome, Ana" in other.get("/").text
     r = client(app).post("/join", data={"code": "NOPE", "name": "Ben"})
     assert r.status_code == 400 and "no class with the code 'NOPE'" in txt(r)
+    r = client(app).post("/join", data={"code": "ROBOT-1", "name": "Eve\x00"})
+    assert r.status_code == 400 and "cannot contain control characters" in txt(r)
 
 
 def test_instructor_sign_in_needs_the_password(app):

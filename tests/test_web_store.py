@@ -67,6 +67,22 @@ def _round_trip(s: Store) -> None:
     assert s.plot(ids[0], "x") == b"png" and s.plot(ids[1], "x") is None
     with pytest.raises(StoreError, match="no more"):
         s.add_submission(st["id"], "a1", "gains", "lab", "{}", accept=lambda n: (n < 3, "no more"))
+    # text from outside with a NUL (PostgreSQL's text refuses it): names refused, free text kept
+    # with U+FFFD in its place — the same on every database
+    with pytest.raises(StoreError, match="control characters"):
+        s.join("C-1", "Eve\x00")
+    with pytest.raises(StoreError, match="class code"):
+        s.join("C-1\x00", "Eve")
+    nul = s.add_submission(st["id"], "a1", "controller", "upload", "x = 1\x00\n", "f\x00.py")
+    s.set_status(nul, "grading", "at\x00once")
+    assert s.submission(nul)["message"] == "at\ufffdonce"
+    s.set_result(nul, {"status": "invalid", "score": 0, "max_score": 5.0, "message": "b\x00d"})
+    row = s.submission(nul)
+    assert (row["body"], row["filename"]) == ("x = 1\ufffd\n", "f\ufffd.py")
+    assert row["message"] == "b\ufffdd"
+    assert json.loads(row["result"])["message"] == "b\x00d"  # JSON writes it \u0000
+    s.add_progress(st["id"], "answered", "l\x00", "q", "p\x00")
+    assert s.progress(st["id"])["answered"]["l\ufffd/q"]["prediction"] == "p\ufffd"
     token = s.new_session("student", student_id=st["id"])
     assert s.session(token)["student_id"] == st["id"] and s.session("forged") is None
     assert token not in json.dumps(
