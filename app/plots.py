@@ -13,6 +13,28 @@ import numpy as np  # noqa: E402
 
 from scenes.trace import Trace  # noqa: E402
 
+MAX_BUCKETS = 4000  # a long run's lines are drawn from at most 2 × this many points each
+
+
+def envelope(t: np.ndarray, y: np.ndarray, buckets: int = MAX_BUCKETS) -> tuple[Any, Any]:
+    """(t, y) thinned for drawing: the smallest and the largest sample of each of ``buckets``
+    equal runs of samples, in time order, so a single-sample spike still shows. Short series
+    are returned as they are; all-NaN runs stay NaN (a gap)."""
+    n = y.size
+    if n <= 2 * buckets:
+        return t, y
+    k = -(-n // buckets)  # samples per bucket
+    rows = -(-n // k)
+    pad = rows * k - n
+    Y = np.concatenate((y, np.full(pad, np.nan))).reshape(rows, k)
+    nan = np.isnan(Y)
+    lo = np.where(nan, np.inf, Y).argmin(axis=1)
+    hi = np.where(nan, -np.inf, Y).argmax(axis=1)
+    base = np.arange(rows) * k
+    idx = np.sort(np.stack((base + lo, base + hi), axis=1), axis=1).ravel()
+    idx = np.minimum(idx, n - 1)
+    return t[idx], y[idx]
+
 
 def plot_trace(
     trace: Trace,
@@ -33,14 +55,14 @@ def plot_trace(
     if trace.error_space == "joint":
         for j in range(trace.nv):
             c = colors[j % len(colors)]
-            ax[0].plot(t, trace.q[:, j], color=c, lw=1.4, label=f"q{j}")
-            ax[0].plot(t, trace.q_d[:, j], color=c, lw=1.0, ls="--")
+            ax[0].plot(*envelope(t, trace.q[:, j]), color=c, lw=1.4, label=f"q{j}")
+            ax[0].plot(*envelope(t, trace.q_d[:, j]), color=c, lw=1.0, ls="--")
         ax[0].set_ylabel("q, q_d [rad]")
     else:
         for j, name in enumerate("xyz"):
             c = colors[j]
-            ax[0].plot(t, trace.X[:, j], color=c, lw=1.4, label=name)
-            ax[0].plot(t, trace.X_d[:, j], color=c, lw=1.0, ls="--")
+            ax[0].plot(*envelope(t, trace.X[:, j]), color=c, lw=1.4, label=name)
+            ax[0].plot(*envelope(t, trace.X_d[:, j]), color=c, lw=1.0, ls="--")
         ax[0].set_ylabel("X, X_d [m]")
     ax[0].legend(loc="upper right", fontsize=7, ncol=min(7, trace.ne))
     ax[0].set_title("solid: actual, dashed: reference", fontsize=8, loc="left")
@@ -48,13 +70,13 @@ def plot_trace(
     unit = "rad" if trace.error_space == "joint" else "m"
     en = trace.e_norm
     top = float(np.nanmax(en)) if np.isfinite(en).any() and np.nanmax(en) > 0 else 1.0
-    ax[1].semilogy(t, np.maximum(en, top * 1e-6), color="k", lw=1.2)
+    ax[1].semilogy(*envelope(t, np.maximum(en, top * 1e-6)), color="k", lw=1.2)
     ax[1].set_ylim(top * 1e-6, top * 2)
     ax[1].set_ylabel(f"‖e‖ [{unit}]")
     # 3. torque
     for j in range(trace.nv):
         c = colors[j % len(colors)]
-        ax[2].plot(t, trace.tau[:, j], color=c, lw=1.0)
+        ax[2].plot(*envelope(t, trace.tau[:, j]), color=c, lw=1.0)
         if tau_limit is not None:
             ax[2].axhline(tau_limit[j], color=c, lw=0.6, ls=":")
             ax[2].axhline(-tau_limit[j], color=c, lw=0.6, ls=":")
@@ -62,9 +84,10 @@ def plot_trace(
     # 4. Lyapunov function
     V = trace.V
     if np.isfinite(V).any():
-        ax[3].plot(t, V, color="tab:purple", lw=1.4, label="V(t)")
-        bad = trace.violations()
-        if bad.any():
+        ax[3].plot(*envelope(t, V), color="tab:purple", lw=1.4, label="V(t)")
+        bad = np.flatnonzero(trace.violations())
+        if bad.size:
+            bad = bad[:: -(-bad.size // MAX_BUCKETS)]  # at most MAX_BUCKETS marks
             ax[3].plot(t[bad], V[bad], "r.", ms=3, label="V̇ above the theorem's bound")
         ax[3].legend(loc="upper right", fontsize=7)
         ax[3].set_ylabel("V")
@@ -81,7 +104,7 @@ def plot_trace(
     # 5. controller signals
     if sig:
         for k, v in list(sig.items())[:8]:
-            ax[4].plot(t, v, lw=1.0, label=k)
+            ax[4].plot(*envelope(t, v), lw=1.0, label=k)
         ax[4].legend(loc="upper right", fontsize=7, ncol=2)
         ax[4].set_ylabel("signals")
     ax[-1].set_xlabel("t [s]")

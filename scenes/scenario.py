@@ -46,6 +46,8 @@ TORQUE_WEIGHTINGS = ("inertia", "identity")  # Π of the "qp" mode (controllers/
 DISTURBANCES = ("none", "constant", "sinusoid", "impulse")
 MAX_PHYSICS_STEPS = 10_000_000  # duration / dt; beyond this a run is refused, not started
 MAX_DURATION = 3600.0  # s
+MAX_SAMPLES = 4_000_000  # recorded control periods (duration × rate): ~1.7 GB of trace at most
+MAX_EVENTS = 10_000  # [[events]] entries
 
 
 class ScenarioError(ValueError):
@@ -348,6 +350,12 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
             )
     delay = co.number("delay", 0.0, lo=0.0, hi=1.0, unit="s")
     period = physics.dt if rate is None else 1.0 / rate
+    if duration / period > MAX_SAMPLES:
+        raise ScenarioError(
+            f"scenario fields 'duration'/'control.rate': {duration:g} s at "
+            f"{1.0 / period:g} Hz records {duration / period:.3g} control periods; at most "
+            f"{MAX_SAMPLES:.0e} are allowed (lower the control rate or the duration)"
+        )
     if abs(delay / period - round(delay / period)) > 1e-6:
         raise co.fail("delay", delay, f"a whole number of control periods ({period:g} s)")
     co.finish()
@@ -425,6 +433,10 @@ def scenario_from_dict(data: Mapping[str, Any], *, name: str | None = None) -> S
     ev_raw = top.raw("events", [])
     if not isinstance(ev_raw, list):
         raise top.fail("events", ev_raw, "an array of tables ([[events]])")
+    if len(ev_raw) > MAX_EVENTS:
+        raise ScenarioError(
+            f"scenario field 'events': {len(ev_raw)} events; at most {MAX_EVENTS} are allowed"
+        )
     for i, e in enumerate(ev_raw):
         et = _Table(e, f"events[{i}]")
         t_ev = et.number("t", 0.0, lo=0.0, unit="s")

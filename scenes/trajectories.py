@@ -480,6 +480,9 @@ class Sinusoid(Trajectory):
         return q, self._aw * np.cos(arg), s
 
 
+MAX_HARMONICS = 64  # multisine frequencies
+
+
 @_register
 @dataclass(frozen=True)
 class Multisine(Trajectory):
@@ -513,6 +516,11 @@ class Multisine(Trajectory):
 
     def _prepare(self) -> None:
         f = self.frequencies
+        if len(f) > MAX_HARMONICS:
+            raise TrajectoryError(
+                f"multisine.frequencies: {len(f)} frequencies; at most {MAX_HARMONICS} are "
+                "allowed (each is evaluated at every control step)"
+            )
         if len(set(f)) != len(f) or min(f) <= 0.0:
             raise TrajectoryError(
                 f"multisine.frequencies: must be distinct and > 0 Hz, got {list(f)}"
