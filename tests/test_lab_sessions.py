@@ -393,6 +393,12 @@ def test_a_preset_of_every_robot_is_drawn_and_plotted(lab):
         np.testing.assert_allclose(
             arm.ee_position(), s.sim.robot.truth.ee_pose(arm.q)[0], atol=1e-12
         )
+        prismatic = all(arm.geom.prismatic[1:])  # the two-mass scene slides
+        err_unit = "m" if prismatic or s.sim.trace.error_space == "task" else "rad"
+        assert view.plots.units["error"] == err_unit, robot
+        assert view.plots.units["torque"] == ("N" if prismatic else "N·m"), robot
+        menu = tab.gui[tab.find("Robot", "GuiDropdownMessage")]
+        assert menu["value"] in menu["props"]["options"], (robot, menu["value"])
         if s.sim.robot.flexible:  # drawn at link = motor + spring angle, not the raw qpos
             qpos = s.sim.d.qpos
             m, k = list(s.sim.robot.motor_dofs), list(s.sim.robot.link_dofs)

@@ -170,7 +170,7 @@ def plot_data(
 PLOT_TITLES = {
     "V": ("Lyapunov function V(t)", "V"),
     "error": ("Tracking error", "e"),
-    "torque": ("Joint torques τ (applied)", "τ [N·m]"),
+    "torque": ("Joint torques τ (applied)", "τ"),  # unit: N·m, or N on prismatic joints
     "signals": ("The controller's own signals", "value"),
 }
 

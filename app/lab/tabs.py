@@ -377,10 +377,17 @@ class LabTabs:
             s.reset()
 
     def _on_robot(self, e: Any) -> None:
-        by_title = {get_robot_spec(r).title: r for r in ROBOTS}
-        robot = by_title[e.target.value]
+        robot = self.robot_titles().get(e.target.value, self.session.robot_name)
         if robot != self.session.robot_name:
             self.session.set_robot(robot)
+
+    def robot_titles(self) -> dict[str, str]:
+        """Robot menu: title → name. The catalog arms, plus the robot of the open experiment
+        when a preset uses another one (a flexible-joint arm, an interaction scene)."""
+        out = {get_robot_spec(r).title: r for r in ROBOTS}
+        current = self.session.robot_name
+        out.setdefault(get_robot_spec(current).title, current)
+        return out
 
     def _on_preset(self, e: Any) -> None:
         if e.target.value in self.presets:

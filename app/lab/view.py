@@ -39,6 +39,16 @@ def link_angles(sim: Any) -> np.ndarray:
     return np.asarray(sim.d.qpos)
 
 
+def joint_units(prismatic: tuple[bool, ...]) -> tuple[str, str]:
+    """(error unit, torque unit) of a robot's joints: rad and N·m for revolute joints, m and N
+    for prismatic ones (the two-mass scene), both when they are mixed."""
+    if all(prismatic):
+        return "m", "N"
+    if any(prismatic):
+        return "rad or m", "N·m or N"
+    return "rad", "N·m"
+
+
 class LabView(LabTabs):
     """One browser tab of the lab."""
 
@@ -113,6 +123,9 @@ class LabView(LabTabs):
                 self._scene_for_robot(sc["robot"])
             for tr in (self.trail_a, self.trail_d, self.trail_b):
                 tr.clear()
+            titles = tuple(self.robot_titles())
+            if tuple(self.robot_dd.options) != titles:
+                self.robot_dd.options = titles
             self.robot_dd.value = get_robot_spec(sc["robot"]).title
             label = next((k for k, v in self.presets.items() if v == sc), "(edited)")
             self.preset_dd.value = label
@@ -222,12 +235,14 @@ class LabView(LabTabs):
             traces["b"] = s.sim_b.trace
         if len(s.sim.trace) < 2:
             return
-        unit = "rad" if s.sim.trace.error_space == "joint" else "m"
+        assert self.arm_a is not None
+        e_unit, tau_unit = joint_units(self.arm_a.geom.prismatic[1:])
+        units = {"error": e_unit if s.sim.trace.error_space == "joint" else "m", "torque": tau_unit}
         for kind in self.plots.KINDS:
             x, series = plot_data(kind, traces, tau_limit=s.sim.tau_limit)
             # uPlot cannot range a series with no finite value: leave such series out
             series = [x_ for x_ in series if np.isfinite(x_.values).any()]
-            self.plots.update(kind, x, series, unit if kind == "error" else "")
+            self.plots.update(kind, x, series, units.get(kind, ""))
         self.plot_updates += 1
 
 
