@@ -234,6 +234,42 @@ def test_transpose_jacobian_offset_with_a_wrong_payload() -> None:
     assert np.allclose(J.T @ (K_P * dX), truth.g(q) - nominal.g(q), atol=1e-6)
 
 
+def test_cartesian_schemes_follow_a_cartesian_circle() -> None:
+    """Catalog 39: a 10 cm circle at 0.5 Hz in the plane of planar2, ramped in over 0.5 s.
+
+    Transpose: the hand lags by 3.7 mm at most after 2 s; V is no longer monotone (it rises
+    in 56 % of the periods: the moving target feeds energy in), and the reported bound with
+    its Ẋ_d terms is V̇: V(t) − V(0) = ∫bound up to the zero-order hold (measured 0.63 % of
+    ∫|bound|, 2.6e-3 J at dt = 1 ms and 1.3e-3 J at 0.5 ms), while the set-point bound
+    −ẊᵀK_DẊ misses by the whole ∫|bound|. Inverse: no velocity feed-forward, its joint damping
+    brakes the hand, which lags by 6.8 cm; it reports no V.
+    """
+    from scipy.integrate import cumulative_trapezoid
+
+    sc = load_scenario("39_planar2_transpose_jacobian_circle")
+    assert sc.trajectory.to_dict()["type"] == "cartesian_circle"
+
+    def drift(tr: Trace, bound: np.ndarray) -> float:
+        return float(np.abs(tr.V - tr.V[0] - cumulative_trapezoid(bound, tr.t, initial=0)).max())
+
+    sim = Simulation(sc)
+    tr = sim.run()
+    assert tr.status == "ok" and tr.error_space == "task"
+    late = tr.t > 2.0
+    assert tr.e_norm[late].max() < 0.006
+    assert np.mean(np.diff(tr.V) > 0) > 0.3
+    scale = float(np.trapezoid(np.abs(tr.Vdot_bound), tr.t))
+    assert drift(tr, tr.Vdot_bound) < 0.02 * scale
+    m, K_D = sim.robot.truth, sc.controller.params["K_D"]
+    Xdot = np.array([(m.J(q) @ dq)[[0, 2]] for q, dq in zip(tr.q, tr.dq, strict=True)])
+    assert drift(tr, -K_D * (Xdot**2).sum(axis=1)) > 0.5 * scale
+    fine = Simulation(sc.replace(physics={"dt": 5e-4})).run()
+    assert drift(fine, fine.Vdot_bound) == pytest.approx(drift(tr, tr.Vdot_bound) / 2, rel=0.1)
+    inv = Simulation(sc.replace(controller={"name": "inverse_jacobian", "params": {}})).run()
+    assert inv.status == "ok" and np.isnan(inv.V).all()
+    assert inv.e_norm[inv.t > 2.0].max() > 5 * tr.e_norm[late].max()
+
+
 @pytest.mark.parametrize("scheme", ["transpose_jacobian", "inverse_jacobian"])
 def test_pose_control_reaches_the_pose_on_ur5(scheme: str) -> None:
     """Catalog 43: position and log-map orientation error both go to zero; only the
