@@ -470,3 +470,40 @@ def test_safe_file_names() -> None:
              "2fast.py": "_2fast.py", ".py": "controller.py"}  # fmt: skip
     for given, safe in names.items():
         assert ControllerSubmission("x", given).safe_filename == safe
+
+
+def test_in_a_gradescope_layout_the_assignment_file_itself_is_private(tmp_path: Path) -> None:
+    """/autograder/source holds assignment.toml with the hidden run inline; the student's file
+    in /autograder/submission tries to read it: 0 points, the reason in results.json."""
+    import json
+    import subprocess
+    import sys
+
+    source, submission, out = tmp_path / "source", tmp_path / "submission", tmp_path / "results"
+    source.mkdir()
+    submission.mkdir()
+    assignment = source / "assignment.toml"
+    assignment.write_text(
+        'title = "layout"\nstatement = "x"\n[submission]\nkind = "controller"\n'
+        '[[scenarios]]\nname = "pub"\nscenario = { robot = "planar2", duration = 0.2 }\n'
+        '[[scenarios]]\nname = "hid"\npublic = false\n'
+        'scenario = { robot = "planar2", duration = 0.2, payload = { true = { mass = 4.2 } } }\n'
+        '[[criteria]]\ncheck = "no_divergence"\npoints = 1\n'
+    )
+    (submission / "student.py").write_text(
+        law("pass", f"SECRET = open({str(assignment)!r}).read()\n")
+    )
+    cmd = [sys.executable, "-m", "app.cli", "grade", str(assignment), str(submission),
+           "--format", "gradescope", "--out", str(out), "--no-plots"]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, check=False, timeout=300)
+    assert run.returncode == 0, run.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert res["score"] == 0
+    assert "a private file of the grader" in res["output"]
+    by_tag = {t["name"]: t for t in res["tests"]}
+    assert "a private file of the grader" in by_tag["pub: no_divergence"]["output"]
+    assert by_tag["hid: no_divergence"]["output"] == "failed: 0 / 1"  # hidden: the score only
+    # and the same file without the read scores
+    (submission / "student.py").write_text(law("pass"))
+    run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, check=False, timeout=300)
+    assert json.loads((out / "results.json").read_text())["score"] == 2, run.stderr
