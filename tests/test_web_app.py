@@ -171,6 +171,30 @@ def test_instructor_sign_in_needs_the_password(app):
     assert c.get("/instructor").status_code == 401
 
 
+def test_without_instructors_serve_makes_one_and_prints_its_password(tmp_path, capsys):
+    from app.web.server import _announce, prepare
+
+    s = prepare(Settings(database=str(tmp_path / "m.db"), data_dir=tmp_path / "d"))
+    assert list(s.instructors) == ["instructor"] and len(s.generated_password) >= 12
+    assert prepare(s.with_instructor("ada", "pw")).generated_password == s.generated_password
+    assert prepare(Settings().with_instructor("ada", "pw")).generated_password == ""
+    application = create_app(s)
+    with TestClient(application) as c:
+        _announce(application.state.room.store, s)
+        out = capsys.readouterr().out
+        pw = re.search(r"user 'instructor', password '([^']+)'", out).group(1)
+        code = re.search(r"class codes: (ML-\d{4})", out).group(1)  # a class made on first start
+        assert pw == s.generated_password and application.state.room.store.class_(code)
+        r = c.post("/signin", data={"user": "instructor", "password": pw}, follow_redirects=False)
+        assert r.status_code == 303 and c.get("/instructor").status_code == 200
+        assert (
+            TestClient(application)
+            .post("/signin", data={"user": "instructor", "password": pw + "x"})
+            .status_code
+            == 401
+        )
+
+
 def test_passwords_are_stored_hashed():
     h = hash_password("pw", iterations=1000)
     assert h.startswith("pbkdf2_sha256$1000$") and "pw" not in h.split("$", 2)[2]
