@@ -242,6 +242,9 @@ def test_students_see_only_their_own_submissions(app):
     assert a.get(f"/submissions/{sid}").status_code == 200
     assert b.get(f"/submissions/{sid}").status_code == 404  # not "forbidden": not even there
     assert b.get(f"/submissions/{sid}/plot/swing.png").status_code == 404
+    assert a.get(f"/api/submissions/{sid}").status_code == 200  # the page's status poll
+    assert b.get(f"/api/submissions/{sid}").status_code == 404
+    assert client(app).get(f"/api/submissions/{sid}").status_code == 401
     assert client(app).get(f"/submissions/{sid}").status_code == 401
     assert f"#{sid}" in a.get("/submissions").text and f"#{sid}" not in b.get("/submissions").text
     assert instructor(app).get(f"/submissions/{sid}").status_code == 200
