@@ -232,6 +232,8 @@ CASES = {
                                 "memory", "ran out of memory (at student.py:"),
     "prints megabytes": (law("print('x' * 100_000)"), {}, "output",
                          "printed more than 64 KiB of output"),
+    "floods fd 2 past sys": (law("import os\nfor _ in range(200):\n    os.write(2, b'y' * 10**6)"),
+                             {}, "output", "printed more than 64 KiB of output"),
     "exits": (law("import os\nos._exit(0)"), {}, "crash", "exited (code 0) without answering"),
     "segfaults": (law("import faulthandler\nfaulthandler._sigsegv()"), {}, "crash",
                   "the submission's process was killed by SIGSEGV"),
