@@ -1,6 +1,7 @@
 """The lab in a real browser: Playwright driving Debian's headless Chromium.
 
-The page loads (from this machine only), the arm renders, choosing a controller changes the gain
+The page loads (from this machine only: every other host is refused and fails the test), the
+arm renders, hover hints give the symbol and its meaning, choosing a controller changes the gain
 panel, moving a slider changes the running controller's parameter (and how long that takes),
 the V(t) plot updates, compare mode draws a second arm. Screenshots of the main states go to
 ``tests/artifacts/`` (git-ignored).
@@ -61,9 +62,13 @@ def browser():
 def page(lab, browser):
     ARTIFACTS.mkdir(exist_ok=True)
     ctx = browser.new_context(viewport={"width": 1440, "height": 900})
+    here = lab.url.split("/")[2]
+    # no internet: anything for another host is refused (and recorded, and fails the test)
+    ctx.route("**/*", lambda route: offline(route, here))
     pg = ctx.new_page()
     pg.requests = []  # type: ignore[attr-defined]
     pg.on("request", lambda r: pg.requests.append(r.url))  # type: ignore[attr-defined]
+    pg.on("websocket", lambda w: pg.requests.append(w.url))  # type: ignore[attr-defined]
     n = lab.opened
     pg.goto(lab.url + "/")
     pg.wait_for_selector("canvas", timeout=30_000)
@@ -72,7 +77,18 @@ def page(lab, browser):
     pg.session = max(lab.views.items())[1].session  # type: ignore[attr-defined]
     pg.session.set_duration(600.0)  # type: ignore[attr-defined]  # never "finished" mid-test
     yield pg
+    hosts = {u.split("/")[2] for u in pg.requests if "://" in u}  # type: ignore[attr-defined]
     ctx.close()
+    assert hosts <= {here}, f"the page loaded from elsewhere: {hosts}"
+
+
+def offline(route, here: str) -> None:
+    """Let requests for the lab's own host through; refuse the rest (no internet)."""
+    parts = route.request.url.split("/")
+    if len(parts) > 2 and parts[2] == here:
+        route.continue_()
+    else:
+        route.abort()
 
 
 def shot(pg, name: str) -> Path:
@@ -110,8 +126,11 @@ def test_page_loads_from_this_machine_and_the_arm_renders(page):
     blue = (px[..., 2] > px[..., 0] + 60) & (px[..., 2] > 110)
     orange = (px[..., 0] > px[..., 2] + 80) & (px[..., 0] > 150) & (px[..., 1] > 70)
     assert blue.sum() > 200 and orange.sum() > 200, (blue.sum(), orange.sum())
-    hosts = {u.split("/")[2] for u in page.requests if u.startswith("http")}
-    assert hosts <= {page.url.split("/")[2]}, f"the page loaded from elsewhere: {hosts}"
+    # everything came from the lab (the fixture refuses and reports any other host), the
+    # websocket included
+    assert any(u.startswith("ws://") for u in page.requests), page.requests
+    hosts = {u.split("/")[2] for u in page.requests if "://" in u}
+    assert hosts == {page.url.split("/")[2]}, f"the page loaded from elsewhere: {hosts}"
     assert page.session.sim.status == "ok"
 
 
