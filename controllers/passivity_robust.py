@@ -92,7 +92,8 @@ class PassivityRobust(PassivityBase):
     and θ0 is exact on the others, then V = ½rᵀMr + eᵀΛKe has
     V̇ ≤ −eᵀΛKΛe − ėᵀKė + zᵀ(θ0 − θ) + zᵀδθ ≤ −eᵀΛKΛe − ėᵀKė + ρε/4 (the reported bound;
     the last term vanishes for ε = 0): x is uniformly ultimately bounded, V ends below
-    ``uub_level`` and ‖x‖ inside ``uub_radius``.
+    ``uub_level`` and ‖x‖ inside ``uub_radius``. Sampled at period T, ε = 0 (or a layer too
+    thin for T) chatters, and ‖x‖ stays in a band that shrinks with T instead of going to 0.
 
     Monitor: ``theta_err_norm`` = ‖θ0 − θ‖ (all parameters, true θ), ``rho``, and
     ``assumption_ok`` (1 while the uncertain part is within ρ, the rest exact and the plant
@@ -107,7 +108,8 @@ class PassivityRobust(PassivityBase):
     Params = PassivityRobustParams
     guarantee = (
         "While ‖θ0 − θ‖ ≤ ρ: V̇ ≤ −eᵀΛKΛe − ėᵀKė + ρε/4, so x = [e; ė] ends in a ball that "
-        "shrinks with ρε (ε = 0: e → 0, with a chattering torque)."
+        "shrinks with ρε (ε = 0: e → 0 in continuous time; sampled, the torque chatters and "
+        "the error stays in a band that shrinks with the control period)."
     )
 
     def configure(self) -> None:

@@ -91,7 +91,8 @@ class RobustID(Controller):
     ε = 0 and ≤ −xᵀQx + ρε/2 for ε > 0 (the reported bound), so x ends inside the ball of
     radius sqrt(λmax(P)/λmin(P)) · sqrt(ρε/(2λmin(Q))) (``ultimate_bound_radius``), V below
     ``ultimate_bound_level``. Sampled at period T, a layer thinner than ``chatter_epsilon(T)``
-    chatters like ε = 0.
+    chatters like ε = 0, and ε = 0 itself no longer brings x to 0: V̇ ≤ −xᵀQx fails in many
+    periods and ‖x‖ chatters in a band proportional to T (halving T halves it).
 
     Monitor: ``lyapunov`` computes the true η with the true M and h and reports ``eta_norm``,
     ``rho`` and ``assumption_ok`` (1 while ‖η‖ ≤ ρ); measurement noise and the held torque
@@ -109,7 +110,8 @@ class RobustID(Controller):
     Params = RobustIDParams
     guarantee = (
         "While ‖η‖ ≤ ρ: V = xᵀPx has V̇ ≤ −xᵀQx + ρε/2, so ‖x‖ ends inside a ball of radius "
-        "√(λmax P/λmin P)·√(ρε/2λmin Q) (ε = 0: x → 0, but the torque chatters)."
+        "√(λmax P/λmin P)·√(ρε/2λmin Q). ε = 0: x → 0 in continuous time; sampled, the torque "
+        "chatters and ‖x‖ stays in a band that shrinks with the control period."
     )
 
     def configure(self) -> None:

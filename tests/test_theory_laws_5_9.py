@@ -16,6 +16,7 @@ is not vacuous. Measured values are quoted next to each threshold.
 from __future__ import annotations
 
 import functools
+import itertools
 import json
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,7 @@ from scenes.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from scenes.simulation import Simulation
 
 LATE = 2.0  # s: "ultimately" means the last LATE seconds of a run
+DTS = (1e-3, 5e-4, 2.5e-4)  # s: physics (and control) periods of the convergence-in-dt checks
 
 
 def _set(d: dict[str, Any], path: str, value: Any) -> None:
@@ -160,6 +162,21 @@ def test_law5_eps0_chatters_and_a_boundary_layer_does_not() -> None:
     assert reversal_rate(ur5) < 5.0
     assert reversal_rate(ur5_sharp) > 100.0
     assert x_norm(ur5_sharp)[late(ur5_sharp)].max() < 0.05
+
+
+def test_law5_eps0_converges_only_as_the_control_period_shrinks() -> None:
+    """ε = 0 promises V̇ ≤ −xᵀQx and x → 0, in continuous time. Sampled (catalog 25, control at
+    every physics step) the held δa overshoots: that bound fails in 43 % of the 1 ms periods,
+    and ‖x‖ chatters in a band set by the period: late max ‖x‖ 0.024, 0.013, 0.0062 at
+    dt = 1, 0.5, 0.25 ms. Halving T halves it, so x → 0 as T → 0 (the guarantee's words)."""
+    sims = [run("25_planar2_robust_id_chattering", changes={"physics.dt": dt}) for dt in DTS]
+    tr = sims[0].trace
+    assert sims[0].controller.params.epsilon == 0.0
+    np.testing.assert_allclose(tr.Vdot_bound, -(x_norm(sims[0]) ** 2))
+    assert np.mean(step_excess(tr, tr.Vdot_bound) > 0.0) > 0.2
+    band = [x_norm(s)[late(s)].max() for s in sims]
+    for coarse, fine in itertools.pairwise(band):
+        assert 1.6 < coarse / fine < 2.6, band
 
 
 def test_law5_the_monitor_flags_a_bound_that_is_too_small() -> None:
@@ -356,6 +373,11 @@ def test_law8_ultimately_bounded_with_the_predicted_bound(robot: str) -> None:
     L = late(sim)
     assert sim.trace.V[L].max() <= level
     assert x_norm(sim)[L].max() <= radius
+    # V̇ ≤ −eᵀΛKΛe − ėᵀKė + ρε/4 in every control period (measured margin ≥ 0.23 and 1.7 W);
+    # without the ρε/4 term 99 % and 100 % of the periods would overshoot
+    tr, p = sim.trace, sim.controller.params
+    assert step_excess(tr, tr.Vdot_bound).max() <= 0.0
+    assert np.mean(step_excess(tr, tr.Vdot_bound - 0.25 * p.rho * p.epsilon) > 0.0) > 0.5
     # without the robust term the same motion ends above that level
     assert bare.trace.V[late(bare)].max() > level
     assert reversal_rate(sim) < 5.0
@@ -366,6 +388,16 @@ def test_law8_thin_layer_chatters_and_small_rho_is_flagged() -> None:
     thin = run("32_planar2_passivity_robust", changes=short, epsilon=0.01)
     assert reversal_rate(thin) > 100.0  # measured ≈ 820 per second
     assert reversal_rate(ur5_law8(rho=2.2, epsilon=1.0)[0]) > 100.0  # measured ≈ 940
+    # ε = 0 sampled: no limit of zero error but a band that shrinks with the period
+    # (late max ‖x‖ 0.031 and 0.017 at dt = 1 and 0.5 ms)
+    band = [
+        x_norm(s)[late(s)].max()
+        for s in (
+            run("32_planar2_passivity_robust", changes={**short, "physics.dt": dt}, epsilon=0.0)
+            for dt in DTS[:2]
+        )
+    ]
+    assert 1.5 < band[0] / band[1] < 2.6, band
     small = run("32_planar2_passivity_robust", changes=short, rho=0.3)
     m = compute_metrics(small.trace, small.scenario)
     assert m["assumption_violated_fraction"] == 1.0
