@@ -131,16 +131,23 @@ def measure(
 def run_bench_lab(
     sessions: Sequence[int] = (1, 5, 10, 20), robot: str = "ur5", seconds: float = 8.0
 ) -> str:
-    rows = measure(sessions, robot, seconds)
+    return report(measure(sessions, robot, seconds), robot)
+
+
+def largest_ok(rows: Sequence[dict[str, Any]]) -> int:
+    """The largest N whose slowest tab got >= 20 Hz display and real-time physics (>= 0.95)."""
+    ok = [r["sessions"] for r in rows if r["display_hz_min"] >= 20.0 and r["rtf_min"] >= 0.95]
+    return max(ok, default=0)
+
+
+def report(rows: Sequence[dict[str, Any]], robot: str) -> str:
     lines = [
         f"motionlab bench-lab — {robot}, one lab process, each tab at 1× (30 Hz display target)",
         "  tabs  display Hz (min/median)  RTF (min/median)  server CPU  RSS open/closed MB"
         "  KiB/s/tab",
     ]
-    best = 0
     for r in rows:
         ok = r["display_hz_min"] >= 20.0 and r["rtf_min"] >= 0.95
-        best = r["sessions"] if ok else best
         lines.append(
             f"  {r['sessions']:4d}  {r['display_hz_min']:9.1f} / {r['display_hz_median']:5.1f}"
             f"       {r['rtf_min']:6.2f} / {r['rtf_median']:4.2f}"
@@ -149,5 +156,5 @@ def run_bench_lab(
             f"  (base {r['rss_base_mb']:.0f})  {r['kib_per_s_per_tab']:6.0f}"
             + ("" if ok else "   < 20 Hz or not real time")
         )
-    lines.append(f"  largest N at >= 20 Hz display and real-time physics: {best}")
+    lines.append(f"  largest N at >= 20 Hz display and real-time physics: {largest_ok(rows)}")
     return "\n".join(lines)
