@@ -509,3 +509,27 @@ def test_in_a_gradescope_layout_the_assignment_file_itself_is_private(tmp_path: 
     (submission / "student.py").write_text(law("pass"))
     run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, check=False, timeout=300)
     assert json.loads((out / "results.json").read_text())["score"] == 2, run.stderr
+
+
+def test_the_servers_environment_and_process_stay_out_of_reach(small, monkeypatch) -> None:
+    """The instructor's password (MOTIONLAB_INSTRUCTORS) and the database URL live in the
+    server's environment: the student's process starts with a clean one and cannot read the
+    grader's /proc entries."""
+    monkeypatch.setenv("MOTIONLAB_INSTRUCTORS", "ada:topsecret")
+    monkeypatch.setenv("MOTIONLAB_DATABASE", "postgresql+psycopg://u:pw@h/db")
+    body = (
+        "if state.t == 0.0:\n"
+        "    import os\n"
+        "    print('env', ' '.join(sorted(os.environ)))\n"
+        "    for p in ('/proc/%d/environ' % os.getppid(), '/proc/self/environ'):\n"
+        "        try:\n"
+        "            print('CONTENTS', open(p, 'rb').read())\n"
+        "        except OSError as ex:\n"
+        "            print('denied', type(ex).__name__)\n"
+    )
+    r = submit(public_only(small[0]), law(body))
+    assert r.score == 1.0, r.message
+    out = r.runs[0].output
+    for secret in ("MOTIONLAB", "topsecret", "CONTENTS"):
+        assert secret not in out, out
+    assert out.count("denied PermissionError") == 2, out
