@@ -169,3 +169,29 @@ def test_bench_reports_the_ratio() -> None:
     assert r["loop_us"] > r["bare_us"] > 0 and r["ratio"] == pytest.approx(
         r["loop_us"] / r["bare_us"]
     )
+
+
+@pytest.mark.parametrize("code", [0, 3])
+def test_ci_entry_runs_make_test_and_fails_when_it_fails(tmp_path: Path, code: int) -> None:
+    """.ci/run calls `make test` (nothing else) and exits with its status. Stubs stand in for
+    make, chromium and initdb (so nothing is installed or run for real)."""
+    import os
+    import stat
+
+    root = Path(__file__).resolve().parents[1]
+    log = tmp_path / "make.log"
+    stubs = {
+        "make": f'#!/bin/sh\necho "$@" >> {log}\nexit {code}\n',
+        "chromium": "#!/bin/sh\nexit 0\n",
+        "initdb": "#!/bin/sh\nexit 0\n",
+    }
+    for name, text in stubs.items():
+        p = tmp_path / name
+        p.write_text(text)
+        p.chmod(p.stat().st_mode | stat.S_IEXEC)
+    env = dict(os.environ, PATH=f"{tmp_path}:/usr/bin:/bin")
+    out = subprocess.run(
+        ["bash", str(root / ".ci" / "run")], env=env, capture_output=True, text=True, check=False
+    )
+    assert out.returncode == code, out.stderr
+    assert log.read_text().splitlines() == ["test"]
