@@ -340,6 +340,14 @@ def test_the_active_model_settles_on_the_true_payload_and_switches_after_a_picku
     gap = (t > 2.0) & (t < sw[1])
     assert e_norm[gap].max() > 10 * e_norm[(t > 1.5) & (t < 2.0)].max()
     assert e_norm[t > sw[1] + 0.8].max() < 0.1 * e_norm[gap].max()
+    # the guarantee: with the right model active, V (the active law's) obeys its bound; while a
+    # wrong one drives it need not. Measured: no violation in either right-model stretch (past
+    # the switch instant), 100 % and 87 % of the periods violated before each switch
+    v = tr.violations()
+    for lo, hi in ((sw[0] + 0.01, 1.995), (sw[1] + 0.01, t[-1])):  # (the pickup is at 2 s)
+        assert not v[(t > lo) & (t < hi)].any(), (lo, hi)
+    for lo, hi in ((0.0, sw[0]), (2.0, sw[1])):
+        assert v[(t > lo) & (t < hi)].mean() > 0.5, (lo, hi)
 
 
 def test_hysteresis_prevents_chattering_between_models() -> None:
