@@ -147,6 +147,27 @@ def test_lesson_page_is_offline(slug: str) -> None:
     )
 
 
+def test_every_registered_controller_is_taught_by_a_lesson() -> None:
+    """A controller family that lands (controllers/__init__.py's _FAMILIES) gets a lesson: each
+    law of the package is named in some lesson's ``controllers`` or used by one of its presets
+    (test doubles that other tests register elsewhere are not the package's)."""
+    import controllers  # noqa: F401  (registers the package's laws)
+    from controllers.base import controller_classes
+
+    package = {c.name for c in controller_classes() if c.__module__.startswith("controllers.")}
+    taught: set[str] = set()
+    for x in LESSONS:
+        taught |= set(x.controllers)
+        for p in x.presets:
+            if lessons_mod.missing_for(p):
+                continue
+            state = lessons_mod.preset_state(p)
+            taught.add(state["scenario"]["controller"]["name"])
+            if state["compare"]:
+                taught.add(state["compare"]["name"])
+    assert package and not package - taught, f"no lesson teaches {sorted(package - taught)}"
+
+
 def test_static_assets_are_offline_and_the_math_font_is_vendored() -> None:
     css = (ROOT / "static/css/lessons.css").read_text()
     js = (ROOT / "static/lessons/lessons.js").read_text()
