@@ -49,6 +49,28 @@ def test_catalog_covers_every_robot_and_foundation_controller() -> None:
     assert {"pd", "pd_gravity", "computed_torque", "task_space_id", "pid"} <= ctrls
 
 
+def test_catalog_has_a_scenario_for_every_registered_law_and_robot() -> None:
+    """Every registered controller and every robot (arms, flexible arms, interaction scenes)
+    has a catalog scenario, so each appears in the lab's presets and runs in the CLI test."""
+    from controllers.base import controller_names
+    from scenes.robots import flexible_names, robot_names, scene_names
+
+    scs = [load_scenario(p) for p in catalog_paths()]
+    assert set(controller_names()) <= {s.controller.name for s in scs}
+    assert set(robot_names() + flexible_names() + scene_names()) <= {s.robot for s in scs}
+
+
+def test_a_planar2_scenario_swings_through_large_angles() -> None:
+    """The issue asks for planar2 moves through large angles: 04 turns a joint by > 90°."""
+    from scenes.simulation import Simulation
+
+    sc = load_scenario("scenes/catalog/04_planar2_computed_torque_swing.toml")
+    trace = Simulation(sc).run()
+    assert trace.status == "ok"
+    swing = trace.q.max(axis=0) - trace.q.min(axis=0)
+    assert swing.max() > math.pi / 2, swing
+
+
 @pytest.mark.parametrize("path", catalog_paths(), ids=lambda p: p.stem)
 def test_round_trip_through_toml(path) -> None:
     sc = load_scenario(path)
