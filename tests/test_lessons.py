@@ -400,6 +400,16 @@ def _claim_13(state: dict, tr: Trace) -> None:
     assert 6.0 < late / early < 15.0, late / early
 
 
+def test_introduction_has_the_four_properties_each_with_a_live_demonstration() -> None:
+    src = (ROOT / "static/lessons/00_introduction.md").read_text()
+    sections = re.split(r"^## ", src, flags=re.M)[1:]
+    props = [x for x in sections if x.startswith("Property ")]
+    assert [x.split(":")[0] for x in props] == [f"Property {i}" for i in (1, 2, 3, 4)]
+    for x in props:
+        assert "::: tryit " in x, f"no live demonstration in {x.splitlines()[0]!r}"
+    assert "M(q)\\,\\ddot q + C(q,\\dot q)\\,\\dot q + g(q) = \\tau" in sections[0]
+
+
 def test_introduction_text_is_what_its_presets_show() -> None:
     """The numbers the introduction's prose quotes about its demonstrations (besides the
     predict answer checked in CLAIMS)."""
