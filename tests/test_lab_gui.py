@@ -211,35 +211,64 @@ def test_every_generated_gain_hint_gives_symbol_meaning_and_unit():
                     assert w.hint.endswith(f", {spec.unit}")
 
 
-def test_every_input_of_a_tab_has_a_hover_hint_with_symbol_and_unit():
-    """Every control of a freshly opened tab (the real viser messages) has a hint; a control
-    whose label carries a unit has the "symbol — meaning, unit" form; the torque-limit hint
-    says what each mode does, qp included."""
+@pytest.fixture(scope="module")
+def tab():
+    """A fresh tab of a real lab server, its GUI as viser sent it."""
     from app.lab.server import LabServer
-    from app.lab.tabs import LIMIT_HELP
     from app.lab.wsclient import ClientPool, wait_until
-    from scenes.scenario import TORQUE_LIMIT_MODES
 
     server = LabServer("127.0.0.1", 0)
     pool = ClientPool()
     try:
-        tab = pool.connect(server.url)
+        t = pool.connect(server.url)
         wait_until(lambda: server.opened > 0, 10, "the session")
-        tab.find("K_P [N·m/rad]")  # the gain panel has arrived
-        tab.find("t0 [s]")  # and the trajectory editor
-        inputs = [el for el in list(tab.gui.values()) if el["type"] in INPUTS]
-        assert len(inputs) > 30
-        for el in inputs:
-            lab, h = str(el["props"].get("label")), el["props"].get("hint")
-            assert h, f"{lab!r} has no hover hint"
-            if "[" in lab and not lab.endswith("[–]"):
-                unit = lab[lab.index("[") + 1 : lab.rindex("]")]
-                assert " — " in h and h.endswith(f", {unit}"), (lab, h)
-        limits = next(el for el in inputs if el["props"].get("label") == "torque limits")
-        assert set(LIMIT_HELP) == set(TORQUE_LIMIT_MODES)
-        for mode in TORQUE_LIMIT_MODES:
-            assert f"{mode}: {LIMIT_HELP[mode]}" in limits["props"]["hint"]
-        assert "qp:" in limits["props"]["hint"]
+        t.find("K_P [N·m/rad]")  # the gain panel has arrived
+        t.find("t0 [s]")  # and the trajectory editor
+        yield t
     finally:
         pool.close()
         server.stop()
+
+
+def test_every_input_of_a_tab_has_a_hover_hint_with_symbol_and_unit(tab):
+    """Every control of a freshly opened tab (the real viser messages) has a hint; a control
+    whose label carries a unit has the "symbol — meaning, unit" form; the torque-limit hint
+    says what each mode does, qp included."""
+    from app.lab.tabs import LIMIT_HELP
+    from scenes.scenario import TORQUE_LIMIT_MODES
+
+    inputs = [el for el in list(tab.gui.values()) if el["type"] in INPUTS]
+    assert len(inputs) > 30
+    for el in inputs:
+        lab, h = str(el["props"].get("label")), el["props"].get("hint")
+        assert h, f"{lab!r} has no hover hint"
+        if "[" in lab and not lab.endswith("[–]"):
+            unit = lab[lab.index("[") + 1 : lab.rindex("]")]
+            assert " — " in h and h.endswith(f", {unit}"), (lab, h)
+    limits = next(el for el in inputs if el["props"].get("label") == "torque limits")
+    assert set(LIMIT_HELP) == set(TORQUE_LIMIT_MODES)
+    for mode in TORQUE_LIMIT_MODES:
+        assert f"{mode}: {LIMIT_HELP[mode]}" in limits["props"]["hint"]
+    assert "qp:" in limits["props"]["hint"]
+
+
+def test_the_lab_doc_names_every_tab_button_and_mode(tab):
+    """static/docs/lab.md describes what the page shows: every tab, button, speed and
+    torque-limit mode of a real tab, by the name the page uses."""
+    from pathlib import Path
+
+    from scenes.scenario import TORQUE_LIMIT_MODES
+
+    doc = (Path(__file__).resolve().parents[1] / "static" / "docs" / "lab.md").read_text()
+    names: set[str] = set(TORQUE_LIMIT_MODES)
+    for el in list(tab.gui.values()):
+        props = el["props"]
+        if el["type"] == "GuiTabGroupMessage":
+            names.update(props["_tab_labels"])
+        elif el["type"] == "GuiButtonMessage":
+            names.add(props["label"])
+        elif el["type"] == "GuiButtonGroupMessage":
+            names.update(props["options"])
+    assert {"Experiment", "Gains", "Plant", "Reference", "Run", "Compare", "Share"} <= names
+    missing = sorted(n for n in names if n not in doc)
+    assert not missing, f"static/docs/lab.md does not mention {missing}"

@@ -397,6 +397,8 @@ def test_a_preset_of_every_robot_is_drawn_and_plotted(lab):
         err_unit = "m" if prismatic or s.sim.trace.error_space == "task" else "rad"
         assert view.plots.units["error"] == err_unit, robot
         assert view.plots.units["torque"] == ("N" if prismatic else "N·m"), robot
+        # a law without a certificate (PID, force feedback ...) gets no V(t) plot
+        assert ("V" in view.plots.handles) == bool(s.sim.controller.guarantee), robot
         menu = tab.gui[tab.find("Robot", "GuiDropdownMessage")]
         assert menu["value"] in menu["props"]["options"], (robot, menu["value"])
         if s.sim.robot.flexible:  # drawn at link = motor + spring angle, not the raw qpos
