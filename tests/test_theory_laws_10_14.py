@@ -288,6 +288,20 @@ def test_pose_control_reaches_the_pose_on_ur5(scheme: str) -> None:
     assert np.linalg.norm(p - p_d) < 1e-5 and np.linalg.norm(pin.log3(R_d @ R.T)) < 1e-5
     if scheme == "transpose_jacobian":
         assert np.diff(tr.V).max() <= 1e-6 * tr.V[0]
+        # V(0) at rest is the two springs' energy, with the gains as the schema names them
+        p0, R0 = m.ee_pose(tr.q[0])
+        kp = sc.controller.params
+        phi = pin.log3(R_d @ R0.T)
+        assert np.linalg.norm(phi) > 0.1  # rad: the orientation term matters
+        spring = 0.5 * kp["K_P"] * np.sum((p_d - p0) ** 2) + 0.5 * kp["K_P_rot"] * phi @ phi
+        assert tr.V[0] == pytest.approx(spring, rel=1e-9)
+        # and its bound is the dampers' power, −K_D‖Ẋ‖² − K_D_rot‖ω‖² (set-point, exact ĝ)
+        tw = np.array([m.J(q) @ dq for q, dq in zip(tr.q[::50], tr.dq[::50], strict=True)])
+        damp = -kp["K_D"] * np.sum(tw[:, :3] ** 2, axis=1) - kp["K_D_rot"] * np.sum(
+            tw[:, 3:] ** 2, axis=1
+        )
+        assert np.abs(tw[:, 3:]).max() > 0.1  # rad/s: the tool turns
+        np.testing.assert_allclose(tr.Vdot_bound[::50], damp, rtol=1e-9, atol=1e-12)
     else:
         assert np.isnan(tr.V).all() and np.isnan(tr.Vdot_bound).all()
 
