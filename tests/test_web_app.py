@@ -297,6 +297,8 @@ def test_a_bad_upload_is_refused_with_the_reason_and_uses_no_attempt(app):
     assert r.status_code == 400 and "this assignment takes gains" in txt(r)
     r = upload(c, b"\xff\xfe", "g.toml")
     assert r.status_code == 400 and "not UTF-8" in txt(r)
+    r = upload(c, b"# " + b"x" * (256 * 1024) + b"\n", "big.py", aid="ownlaw")
+    assert r.status_code == 400 and "big.py is larger than 256 KiB" in txt(r)
     st = [s for s in app.state.room.store.students() if s["name"] == "Bad"][0]
     assert app.state.room.store.attempts(st["id"], "quick") == 0
     assert app.state.room.store.submissions(student_id=st["id"]) == []
