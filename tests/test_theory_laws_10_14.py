@@ -115,6 +115,7 @@ def test_sliding_mode_error_ends_within_the_layer_bound() -> None:
     last = tr.t > tr.t[-1] - 1.0
     assert np.abs(tr.e[last]).max() < Phi / lam
     s = signal_matrix(tr, "s", 2)
+    np.testing.assert_allclose(s[:-1], (tr.de + lam * tr.e)[:-1], atol=1e-12)  # s = ė + λe
     assert np.abs(s[last]).max() <= Phi  # inside the boundary layer
     assert not tr.violations().any()  # V̇ within the theorem's bound throughout
     weak = sliding_run(3.0, Phi, lam)
