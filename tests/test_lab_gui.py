@@ -272,3 +272,151 @@ def test_the_lab_doc_names_every_tab_button_and_mode(tab):
     assert {"Experiment", "Gains", "Plant", "Reference", "Run", "Compare", "Share"} <= names
     missing = sorted(n for n in names if n not in doc)
     assert not missing, f"static/docs/lab.md does not mention {missing}"
+
+
+# --------------------------------------------------------------------------- live = rebuilt
+
+
+def assert_running_sim_is_the_state(s: LabSession, seed: int = 0) -> None:
+    """The simulation a session runs after live edits is the one its state (what a share code
+    stores) builds from scratch: same plant, same models, same limits, rate and noise."""
+    sim, fresh = s.sim, Simulation(s._scenario_obj())
+    rng = np.random.default_rng(seed)
+    q, dq = rng.uniform(-1, 1, sim.nv), rng.uniform(-1, 1, sim.nv)
+    for a, b in ((sim.robot.truth, fresh.robot.truth), (sim.robot.nominal, fresh.robot.nominal)):
+        np.testing.assert_allclose(a.M(q), b.M(q), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a.h(q, dq), b.h(q, dq), rtol=1e-12, atol=1e-12)
+    assert sim.controller.model is sim.robot.nominal  # the law uses the edited model
+    for field in ("body_mass", "body_ipos", "dof_frictionloss", "dof_damping", "dof_armature"):
+        np.testing.assert_array_equal(getattr(sim.m, field), getattr(fresh.m, field), field)
+    assert (sim.torque_mode, sim.torque_weighting) == (fresh.torque_mode, fresh.torque_weighting)
+    np.testing.assert_array_equal(sim.tau_limit, fresh.tau_limit)
+    assert (sim.n_sub, sim.control_dt, sim.delay_steps) == (
+        fresh.n_sub,
+        fresh.control_dt,
+        fresh.delay_steps,
+    )
+    assert sim.scenario.noise == fresh.scenario.noise
+    assert params_to_dict(sim.controller.params) == params_to_dict(fresh.controller.params)
+
+
+@pytest.mark.parametrize(
+    "source", ["planar2", "scenes/catalog/51_planar2_flexible_motor_pd.toml", "ur5"]
+)
+def test_live_edits_leave_the_simulation_a_fresh_build_of_the_state_would_make(source):
+    """Payloads (true and believed, off-centre), link-mass error, friction, limits, rate,
+    noise and a gain, edited while the run goes on, each at the next control step."""
+    sc = (
+        scenario_to_dict(load_scenario(source))
+        if source.endswith(".toml")
+        else default_scenario_dict(source)
+    )
+    s = LabSession({"scenario": sc, "speed": "max"}, start=False)
+    try:
+        edits = [
+            lambda: s.set_payload("true", 1.2, (0.0, 0.02, 0.05)),
+            lambda: s.set_payload("believed", 0.4, (0.01, 0.0, 0.0)),
+            lambda: s.set_link_mass_scale(1.3),
+            lambda: s.set_friction(0.7),
+            lambda: s.set_limits("clip", 0.8),
+            lambda: s.set_rate(250.0),
+            lambda: s.set_noise(0.001, 0.01),
+            lambda: s.set_payload("believed", 0.9, (0.0, 0.0, 0.03)),  # after the scale
+            lambda: s.set_param("a", "K_P", 150.0),
+        ]
+        if "K_P" not in param_specs(type(s.sim.controller).Params):
+            edits.pop()
+        for k, edit in enumerate(edits):
+            edit()
+            t_before = s.sim.t
+            assert s._apply_edits()
+            assert s.sim.t == t_before  # applied before the next step, no restart
+            s._step_all()
+            assert s.sim.running, s.sim.message
+            assert_running_sim_is_the_state(s, seed=k)
+    finally:
+        s.close()
+
+
+def test_a_new_trajectory_starts_where_the_reference_is():
+    """Same space: the new reference takes over now, without a restart; the other space
+    restarts the run (t = 0)."""
+    s = LabSession({"scenario": default_scenario_dict("planar2"), "speed": "max"}, start=False)
+    try:
+        for _ in range(500):
+            s._step_all()
+        t = s.sim.t
+        q_d = s.sim.reference(t).q_d
+        s.set_trajectory({"type": "sinusoid", "amplitude": [0.2, 0.1], "frequency": 0.5})
+        s._apply_edits()
+        assert s.sim.t == t
+        np.testing.assert_allclose(s.sim.reference(t).q_d, q_d, atol=1e-12)  # no jump
+        w = 2 * np.pi * 0.5  # and from now on the sinusoid about where the reference was
+        later = t + 0.3
+        expect = q_d + np.array([0.2, 0.1]) * np.sin(w * 0.3)
+        np.testing.assert_allclose(s.sim.reference(later).q_d, expect, atol=1e-12)
+        assert s.snapshot()["scenario"]["trajectory"]["type"] == "sinusoid"
+        s._step_all()
+        s.set_trajectory(default_trajectory("task", "planar2"))
+        s._apply_edits()
+        assert s.sim.t == 0.0 and s.notice == "", s.notice  # restarted on the new line
+        assert s.snapshot()["scenario"]["trajectory"]["type"] == "cartesian_line"
+    finally:
+        s.close()
+
+
+def test_a_new_cartesian_reference_for_a_joint_law_on_ik_restarts_the_run():
+    """47: computed torque follows a Cartesian circle through IK. A new Cartesian reference
+    restarts the run (the live path would hand the joint-space law a task-space reference)."""
+    sc = scenario_to_dict(load_scenario("scenes/catalog/47_ur5_circle_by_ik_computed_torque.toml"))
+    s = LabSession({"scenario": sc, "speed": "max"}, start=False)
+    try:
+        for _ in range(50):
+            s._step_all()
+        s.set_trajectory(default_trajectory("task", "ur5"))
+        s._apply_edits()
+        assert s.sim.t == 0.0 and s.notice == "", s.notice
+        for _ in range(50):
+            assert s._step_all() and s.sim.status == "ok", s.sim.message
+        assert s.sim.reference(s.sim.t).q_d is not None  # still IK → joint reference
+    finally:
+        s.close()
+
+
+def test_a_push_moves_the_arm_off_a_twin_that_was_not_pushed():
+    a = LabSession({"scenario": default_scenario_dict("planar2"), "speed": "max"}, start=False)
+    b = LabSession({"scenario": default_scenario_dict("planar2"), "speed": "max"}, start=False)
+    try:
+        for s in (a, b):
+            for _ in range(100):
+                s._step_all()
+        a.push(0.3)
+        a._apply_edits()
+        for s in (a, b):
+            for _ in range(100):
+                s._step_all()
+        moved = np.abs(a.sim.d.qpos - b.sim.d.qpos).max()
+        assert moved > 0.01, moved
+    finally:
+        a.close()
+        b.close()
+
+
+@pytest.mark.parametrize("robot", ["planar2", "double_pendulum", "ur5", "panda"])
+def test_switching_to_a_task_space_law_gives_a_reachable_line(robot):
+    """A joint-space blank experiment switched to task-space inverse dynamics gets a default
+    Cartesian line inside the workspace: the hand reaches its end (the old default left
+    planar2 stretched out at its singularity, 5 cm short)."""
+    s = LabSession({"scenario": default_scenario_dict(robot), "speed": "max"}, start=False)
+    try:
+        s.set_controller("a", "task_space_id")
+        s._apply_edits()
+        assert s.sim.controller.name == "task_space_id" and s.sim.trace.error_space == "task"
+        for _ in range(3000):
+            assert s._step_all(), s.sim.message
+        tr = s.sim.trace
+        e_end = float(np.linalg.norm(tr.e_at(np.array([len(tr) - 1]))[0]))
+        assert e_end < 1e-3, e_end
+        assert abs(s.sim.t - 3.0) < 1e-9
+    finally:
+        s.close()

@@ -234,17 +234,18 @@ class LiveEdits:
         self.edit_scenario("duration", change, live)
 
     def set_trajectory(self, traj: dict[str, Any]) -> None:
-        """A new reference. Same space: it starts now from where the reference is (polynomial
-        moves get t0 = now); the other space: the run restarts."""
+        """A new reference. Same space: it starts now from where the reference is (moves and
+        steps get t0 = now; a periodic reference runs its own clock from now, so a sinusoid
+        starts at its centre); the other space, or a Cartesian reference a joint-space law
+        follows through IK: the run restarts."""
         if not isinstance(traj, dict) or traj.get("type") not in TRAJECTORIES:
             raise LabError(f"trajectory: expected a type among {', '.join(TRAJECTORIES)}")
-        old_space = TRAJECTORIES[self.scenario["trajectory"]["type"]].space
         cls = TRAJECTORIES[traj["type"]]
 
         def change(d: dict[str, Any]) -> None:
             d["trajectory"] = dict(traj)
 
-        if cls.space != old_space:
+        if any(sim.trajectory.space != cls.space for sim in self.sims()):
             self.edit_scenario("trajectory", change, None)
             return
 
@@ -257,7 +258,9 @@ class LiveEdits:
                 d["t0"] = t
             if "t_step" in names and "t_step" not in d:
                 d["t_step"] = t
-            sim.trajectory = from_dict(d, sim.nv if cls.space == "joint" else 3, np.asarray(start))
+            new = from_dict(d, sim.nv if cls.space == "joint" else 3, np.asarray(start))
+            timed = "t0" in names or "t_step" in names
+            sim.trajectory = new if timed else StartedAt(new, t)
 
         self.edit_scenario("trajectory", change, live)
 
@@ -299,6 +302,16 @@ class LiveEdits:
         with self._lock:
             self.state = st
             self._rebuild_later("state")
+
+
+class StartedAt:
+    """A reference whose own clock starts at ``t_start``: ``traj(t − t_start)``."""
+
+    def __init__(self, traj: Any, t_start: float) -> None:
+        self.traj, self.t_start, self.space = traj, float(t_start), traj.space
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.traj(t - self.t_start)  # type: ignore[no-any-return]
 
 
 def friction_dofs(sim: Simulation) -> list[int]:

@@ -7,6 +7,9 @@ import functools
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pinocchio as pin
+
 from scenes.robots import ROBOTS, build_robot, get_robot_spec
 from scenes.scenario import (
     ScenarioError,
@@ -73,16 +76,21 @@ def presets() -> dict[str, dict[str, Any]]:
 def default_trajectory(space: str, robot: str) -> dict[str, Any]:
     """A reference of the given space for a robot (used when a controller needs the other one)."""
     if space == "task":
-        return {
-            "type": "cartesian_line",
-            "target": _ee_home(robot, (0.1, 0.0, 0.1)),
-            "duration": 2.0,
-        }
+        return {"type": "cartesian_line", "target": _ee_inward(robot, 0.15), "duration": 2.0}
     spec = get_robot_spec(robot)
     return {"type": "quintic", "target": [q + 0.4 for q in spec.q_home], "duration": 2.0}
 
 
-def _ee_home(robot: str, offset: tuple[float, float, float]) -> list[float]:
+def _ee_inward(robot: str, step: float) -> list[float]:
+    """The hand's home position moved ``step`` m towards the first joint (within the directions
+    it can move in): a short line inside the workspace, away from the stretched-out singularity
+    (a planar arm at home is near full reach)."""
     r = build_robot(robot)
     p, _ = r.truth.ee_pose(r.q_home)
-    return [round(float(p[i] + offset[i]), 4) for i in range(3)]
+    data = r.truth.model.createData()
+    pin.forwardKinematics(r.truth.model, data, r.q_home)
+    base = np.array(data.oMi[1].translation)
+    Jv = r.truth.J(r.q_home)[:3]  # the directions the hand can move in (a planar arm's plane)
+    u = Jv @ np.linalg.pinv(Jv) @ (base - p)
+    u /= max(float(np.linalg.norm(u)), 1e-9)
+    return [round(float(x), 4) for x in p + step * u]
