@@ -343,6 +343,15 @@ def test_the_active_model_settles_on_the_true_payload_and_switches_after_a_picku
     for j in range(3):  # every index and identification error is in the trace
         assert np.isfinite(tr.signals[f"J{j}"][1:]).all() and f"e_id{j}" in tr.signals
     assert np.isnan(tr.signals["J3"]).all()  # the unused fourth slot
+    # the logged index is J_j = γe_j² + β∫₀ᵗe_j² (forgetting 0; the control period sums the
+    # integral), with γ and β as the scenario sets them (the final sample repeats a step)
+    par = load_scenario("48_planar2_multiple_model_pickup").controller.params
+    assert par.get("forgetting", 0.0) == 0.0
+    dt = np.diff(t)[:-1]
+    for j in range(3):
+        e_j = tr.signals[f"e_id{j}"][1:-1]
+        J_j = par["gamma"] * e_j**2 + par["beta"] * np.cumsum(dt * e_j**2)
+        np.testing.assert_allclose(tr.signals[f"J{j}"][1:-1], J_j, rtol=1e-9)
     before = (t > 0.5) & (t < 2.0)
     assert np.all(a[before] == 1) and np.all(tr.signals["active_mass"][before] == 1.0)
     sw = switch_times(tr)
