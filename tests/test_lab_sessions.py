@@ -406,3 +406,91 @@ def test_a_preset_of_every_robot_is_drawn_and_plotted(lab):
             m, k = list(s.sim.robot.motor_dofs), list(s.sim.robot.link_dofs)
             np.testing.assert_allclose(q, qpos[m] + qpos[k])
     tab.close_threadsafe()
+
+
+def test_pause_step_run_and_the_speeds(lab):
+    """Pause holds the time; Step advances exactly one control period per click; Run goes on;
+    ¼×, 1×, 2× pace the simulated time against the wall clock, max outruns them."""
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    s.run_until(0.2)
+    tab.click("Run", "Pause")
+    wait_until(lambda: s.status == "paused", 5, "the pause")
+    t0 = s.sim.t
+    time.sleep(0.3)
+    assert s.sim.t == t0
+    k0 = s.sim.k
+    for i in range(3):
+        tab.click("Run", "Step")
+        wait_until(lambda i=i: s.sim.k == k0 + i + 1, 5, "one step")
+    time.sleep(0.2)
+    assert s.sim.k == k0 + 3 and s.status == "paused"
+    tab.click("Run", "Run")
+    wait_until(lambda: s.status == "running" and s.sim.t > t0 + 0.1, 5, "the run going on")
+    rates = {}
+    for speed in ("¼×", "2×", "max"):
+        tab.click("Speed", speed)
+        wait_until(lambda sp=speed: s.state["speed"] == sp, 5, speed)
+        time.sleep(0.3)
+        w, t = time.perf_counter(), s.sim.t
+        time.sleep(1.5)
+        rates[speed] = (s.sim.t - t) / (time.perf_counter() - w)
+    print(f"\nsimulated s per wall s: {rates}")
+    assert 0.18 < rates["¼×"] < 0.32, rates
+    assert 1.6 < rates["2×"] < 2.2, rates
+    assert rates["max"] > 2.5, rates
+    tab.close_threadsafe()
+
+
+def test_a_pasted_code_reopens_its_state(lab):
+    """Share tab: a code from another tab, pasted and opened, restarts this tab in that state."""
+    from app.lab.share import encode_state
+
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    sc = default_scenario_dict("planar2")
+    sc["controller"] = {"name": "computed_torque", "params": {"omega": 12.0}}
+    sc["payload"]["true"]["mass"] = 0.7
+    code = encode_state({"scenario": sc, "speed": "2×"})
+    tab.set("paste a code", code)
+    tab.click("Open the code")
+    wait_until(lambda: s.sim.controller.name == "computed_torque", 10, "the code's state")
+    assert s.sim.controller.params.omega == 12.0 and s.sim.robot.truth.payload.mass == 0.7
+    assert s.state["speed"] == "2×"
+    tab.set("paste a code", "ml1.broken")
+    tab.click("Open the code")
+    wait_until(lambda: any("⚠" in m for m in tab.markdown()), 5, "the error")
+    assert s.sim.controller.name == "computed_torque"  # a bad code changes nothing
+    tab.close_threadsafe()
+
+
+def test_the_payload_is_drawn_at_the_flange_scaled_with_its_mass():
+    from app.lab.scene3d import PayloadMarks, payload_radius
+
+    class Scene:
+        def __init__(self) -> None:
+            self.spheres: dict[str, dict[str, Any]] = {}
+
+        def add_icosphere(self, name: str, **kw: Any) -> None:
+            self.spheres[name] = kw
+
+        def remove_by_name(self, name: str) -> None:
+            self.spheres.pop(name, None)
+
+    scene = Scene()
+    marks = PayloadMarks(scene, "/arm/j2/ee")
+    marks.set("true", 2.0, (0.0, 0.0, 0.05))
+    marks.set("believed", 0.25, (0.0, 0.0, 0.0))
+    true, bel = (
+        scene.spheres["/arm/j2/ee/payload_true"],
+        scene.spheres["/arm/j2/ee/payload_believed"],
+    )
+    assert true["position"] == (0.0, 0.0, 0.05) and not true["wireframe"] and bel["wireframe"]
+    assert true["radius"] == payload_radius(2.0) and bel["radius"] == payload_radius(0.25)
+    assert payload_radius(8.0) - 0.02 == pytest.approx(2 * (payload_radius(1.0) - 0.02))
+    marks.set("true", 0.0, (0.0, 0.0, 0.0))  # no payload: nothing drawn
+    assert "/arm/j2/ee/payload_true" not in scene.spheres
