@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import socket
 import sys
@@ -173,6 +174,21 @@ def _student_submits_gains_from_the_lab_and_sees_the_grade(world, student):
     view = _open_lab_in_frame(world, pg, pg.locator("#preset-swing button"))
     assert view.classroom.can_submit
     frame = pg.frame_locator("#lab-frame")
+    # tune first: two steps of the omega slider in the lab's Gains tab, then submit those gains
+    before = view.session.snapshot()["scenario"]["controller"]["params"]["omega"]
+    frame.get_by_role("tab", name="Gains").click(force=True)
+    for_id = frame.locator("label", has_text="ω [rad/s]").first.get_attribute("for")
+    thumb = frame.locator(f"[id='{for_id}'] [role=slider]")
+    thumb.focus()
+    thumb.press("ArrowRight")
+    thumb.press("ArrowRight")
+    wait_until(
+        lambda: view.session.snapshot()["scenario"]["controller"]["params"]["omega"] > before,
+        10,
+        "the slider's edit",
+    )
+    view.session.wait_edits()
+    tuned = view.session.snapshot()["scenario"]["controller"]["params"]["omega"]
     frame.get_by_role("button", name="Submit to assignment").click(force=True)
     box = pg.locator(".lab-submission")
     box.wait_for(timeout=30_000)
@@ -185,6 +201,8 @@ def _student_submits_gains_from_the_lab_and_sees_the_grade(world, student):
     score = float(pg.locator(".score").get_attribute("data-score"))
     (row,) = world.room.store.submissions(assignment_id="quick")
     assert row["origin"] == "lab" and score == pytest.approx(row["score"], abs=1e-4)
+    body = json.loads(world.room.store.submission(row["id"])["body"])
+    assert body["params"]["omega"] == pytest.approx(tuned) and tuned > before  # what was tuned
     assert pg.locator("img.plot").count() >= 1
     pg.wait_for_function("document.querySelector('img.plot').naturalWidth > 100")
     shot(pg, "grade")
