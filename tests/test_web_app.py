@@ -19,7 +19,7 @@ from fastapi.testclient import TestClient
 
 from app.web.app import create_app
 from app.web.auth import TicketError, make_ticket, read_ticket
-from app.web.html import histogram_counts
+from app.web.html import histogram_counts, score_text
 from app.web.settings import Settings, SettingsError, check_password, hash_password, load_settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -407,6 +407,33 @@ def test_after_the_deadline_hidden_results_show_or_submissions_close(app, late):
     html_text = txt(c.get(f"/submissions/{row['id']}"))
     assert "/plot/secret.png" in html_text  # after the deadline: hidden runs in full
     assert c.get(f"/submissions/{row['id']}/plot/secret.png").status_code == 200
+
+
+def test_a_hidden_score_is_not_given_away_by_the_totals(app):
+    """hidden = "none" before the deadline: the student's submission page, list, assignment
+    page and status API all show the public part only (the full total minus it would be the
+    hidden score); the instructor sees the full score."""
+    text = QUICK.replace('id = "quick"', 'id = "blind"').replace(
+        'hidden = "score"', 'hidden = "none"'
+    )
+    a, _ = app.state.room.add_assignment(text, "blind.toml")
+    c = join(app, "Blind")
+    sid = int(upload(c, aid=a.id).headers["location"].rsplit("/", 1)[1])
+    row = graded(app, sid)
+    public = sum(
+        t["points"] for t in json.loads(row["result"])["tests"] if t["scenario"] == "swing"
+    )
+    assert row["score"] > public  # the hidden run scored something: there is a secret
+    shown = score_text(public, 5.0)
+    assert f'data-score="{public:.12g}" data-max="5"' in c.get(f"/submissions/{sid}").text
+    assert c.get(f"/api/submissions/{sid}").json()["score"] == pytest.approx(public)
+    assert c.get(f"/api/submissions/{sid}").json()["max_score"] == 5.0
+    for url in ("/submissions", f"/assignments/{a.id}"):
+        page = txt(c.get(url))
+        assert shown in page and score_text(row["score"], 10.0) not in page, url
+    teacher = instructor(app)
+    assert teacher.get(f"/api/submissions/{sid}").json()["score"] == pytest.approx(row["score"])
+    assert score_text(row["score"], 10.0) in txt(teacher.get("/instructor"))
 
 
 def test_the_attempt_limit_is_enforced(app):

@@ -9,6 +9,7 @@ What a student sees of a grade is :func:`app.grading.student_view` at the time o
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from typing import Annotated, Any
 
 from fastapi import APIRouter, File, Request, UploadFile
@@ -170,7 +171,7 @@ def assignment_page(request: Request, aid: str) -> str:
         subs = r.store.submissions(student_id=v.student_id, assignment_id=a.id)
         mine = (
             '<h2>Your submissions</h2><div id="lab-submissions" aria-live="polite"></div>'
-            + _sub_table(subs, empty="None yet.")
+            + _sub_table(subs, empty="None yet.", score=lambda row: shown_score(request, v, row))
         )
     text = (
         f"<h1>{escape(a.title)}</h1>{field_list(facts)}"
@@ -249,16 +250,53 @@ def lab_submit(request: Request, payload: dict[str, Any]) -> JSONResponse:
 # --------------------------------------------------------------------------- submissions
 
 
-def _sub_table(rows: list[dict[str, Any]], *, who: bool = False, empty: str = "") -> str:
+def shown_score(request: Request, v: Viewer, row: dict[str, Any]) -> tuple[float, float] | None:
+    """The score of a graded submission as this viewer may see it now: in full for an
+    instructor; for the student, what ``student_view`` shows (hidden tests at level "none"
+    count neither in the score nor in the maximum, so a total cannot give them away)."""
+    if row["status"] != "graded":
+        return None
+    if v.is_instructor:
+        return float(row["score"] or 0.0), float(row["max_score"] or 0.0)
+    from app.grading.result import student_view
+
+    r = room(request)
+    full = row if row.get("result") else r.store.submission(int(row["id"]))
+    result = None if full is None else r.result(full)
+    try:
+        a = r.assignment(row["assignment_id"])
+    except KeyError:
+        a = None
+    if result is None or a is None:  # nothing to judge the visibility by: show nothing
+        return None
+    view = student_view(a, result)
+    return float(view["score"]), float(view["max_score"])
+
+
+def _sub_table(
+    rows: list[dict[str, Any]],
+    *,
+    who: bool = False,
+    empty: str = "",
+    score: Callable[[dict[str, Any]], tuple[float, float] | None] | None = None,
+) -> str:
+    """A list of submissions; ``score(row)`` gives the score to show (default: the stored
+    one, for instructors — students' pages pass :func:`shown_score`)."""
     out = []
     for s in rows:
+        if score is not None:
+            shown = score(s)
+        elif s["status"] == "graded":
+            shown = (s["score"], s["max_score"])
+        else:
+            shown = None
         cells = [
             f'<a href="/submissions/{s["id"]}">#{s["id"]}</a>',
             escape(s["assignment_id"]),
             when(s["created_at"]),
             escape(s["origin"]),
             escape(STATUS_TEXT.get(s["status"], s["status"])),
-            escape(score_text(s["score"], s["max_score"]) if s["status"] == "graded" else "—"),
+            escape(score_text(*shown) if shown is not None else "—"),
         ]
         if who:
             cells.insert(1, escape(s["student"]))
@@ -277,7 +315,9 @@ def my_submissions(request: Request) -> Response:
     v = need_student(request)
     rows = room(request).store.submissions(student_id=v.student_id)
     body = "<h1>My submissions</h1>" + _sub_table(
-        rows, empty="You have not submitted anything yet."
+        rows,
+        empty="You have not submitted anything yet.",
+        score=lambda row: shown_score(request, v, row),
     )
     pending = any(s["status"] in ("queued", "grading") for s in rows)
     return HTMLResponse(page("My submissions", body, v, refresh=3 if pending else None))
@@ -418,14 +458,14 @@ def _body(v: Viewer, row: dict[str, Any]) -> str:
 def submission_status(request: Request, sub_id: int) -> JSONResponse:
     """Status and score of one's own submission (the assignment page polls it)."""
     v, row = _owned(request, sub_id)
-    graded = row["status"] == "graded"
+    shown = shown_score(request, v, row)
     return JSONResponse(
         {
             "id": sub_id,
             "status": row["status"],
             "text": STATUS_TEXT.get(row["status"], row["status"]),
-            "score": row["score"] if graded else None,
-            "max_score": row["max_score"] if graded else None,
+            "score": None if shown is None else shown[0],
+            "max_score": None if shown is None else shown[1],
             "url": f"/submissions/{sub_id}",
         }
     )
