@@ -420,3 +420,22 @@ def test_switching_to_a_task_space_law_gives_a_reachable_line(robot):
         assert abs(s.sim.t - 3.0) < 1e-9
     finally:
         s.close()
+
+
+def test_the_torque_plot_draws_every_distinct_effort_limit():
+    """UR5: shoulder/elbow 150 N·m, wrist 28 N·m — both limits are on the plot, so a wrist
+    torque can be judged against its own limit."""
+    from app.lab.plots import plot_data
+
+    sc = scenario_from_dict(default_scenario_dict("ur5"))
+    sim = Simulation(sc)
+    for _ in range(20):
+        sim.step()
+    _, series = plot_data("torque", {"a": sim.trace}, tau_limit=sim.tau_limit)
+    levels = {float(x.values[0]) for x in series if "limit" in x.label}
+    assert levels == {150.0, -150.0, 28.0, -28.0}, levels
+    assert sum(x.label.startswith("τ") for x in series) == 6
+    sim2 = Simulation(scenario_from_dict(default_scenario_dict("planar2")))
+    sim2.step()
+    _, series = plot_data("torque", {"a": sim2.trace}, tau_limit=sim2.tau_limit)
+    assert [x.label for x in series if "limit" in x.label] == ["+limit", "−limit"]

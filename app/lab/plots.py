@@ -104,7 +104,8 @@ def plot_data(
     """(x, series) of one plot from the traces of slot "a" (and "b").
 
     kind: "V" (V and violation marks), "error" (‖e‖ per slot and e_i of slot a), "torque"
-    (τ_i of slot a with ±limits), "signals" (every controller signal of each slot).
+    (τ_i of slot a with a ± pair per distinct effort limit), "signals" (every controller
+    signal of each slot).
     """
     a = traces["a"]
     idx = window_indices(a.t, window, max_points)
@@ -160,10 +161,21 @@ def plot_data(
     if kind == "torque":
         for j in range(a.nv):
             out.append(Series(f"τ{j + 1} A", a.tau[idx, j], JOINT_COLORS[j % 6], width=2))
-        if tau_limit is not None:
-            lim = float(np.max(tau_limit))
-            out.append(Series("+limit", np.full(idx.size, lim), OKABE_ITO["black"], 1.5, (8, 6)))
-            out.append(Series("−limit", np.full(idx.size, -lim), OKABE_ITO["black"], 1.5, (8, 6)))
+        if tau_limit is not None:  # one dashed pair per distinct effort limit (UR5: 150, 28)
+            lims = sorted({round(float(v), 6) for v in np.asarray(tau_limit).ravel()}, reverse=True)
+            for k, lim in enumerate(lims):
+                tag = "" if len(lims) == 1 else f" {lim:g}"
+                dash = (8, 6) if k == 0 else (3, 4)
+                for sign, name in ((1.0, "+limit"), (-1.0, "−limit")):
+                    out.append(
+                        Series(
+                            f"{name}{tag}",
+                            np.full(idx.size, sign * lim),
+                            OKABE_ITO["black"],
+                            1.5,
+                            dash,
+                        )
+                    )
     return x, out
 
 
