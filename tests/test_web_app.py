@@ -428,6 +428,7 @@ def test_a_hidden_score_is_not_given_away_by_the_totals(app):
     assert f'data-score="{public:.12g}" data-max="5"' in c.get(f"/submissions/{sid}").text
     assert c.get(f"/api/submissions/{sid}").json()["score"] == pytest.approx(public)
     assert c.get(f"/api/submissions/{sid}").json()["max_score"] == 5.0
+    assert c.get(f"/api/submissions/{sid}").json()["attempts_used"] == 1  # the page's count
     for url in ("/submissions", f"/assignments/{a.id}"):
         page = txt(c.get(url))
         assert shown in page and score_text(row["score"], 10.0) not in page, url

@@ -194,6 +194,7 @@ def _student_submits_gains_from_the_lab_and_sees_the_grade(world, student):
     box.wait_for(timeout=30_000)
     pg.wait_for_function("document.querySelector('.lab-submission.done') !== null", timeout=90_000)
     assert "graded" in box.inner_text(), box.inner_text()
+    assert pg.locator("#attempts-used").inner_text() == "1"  # "1 used of 3", without a reload
     frame.get_by_text("Submitted").first.wait_for(timeout=10_000)
     shot(pg, "lab_submitted")
     box.get_by_role("link").click()

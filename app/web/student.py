@@ -160,7 +160,7 @@ def assignment_page(request: Request, aid: str) -> str:
         ("Deadline", escape(deadline)),
         (
             "Attempts",
-            f"{used} used of {pub['max_attempts'] or 'unlimited'}"
+            f'<span id="attempts-used">{used}</span> used of {pub["max_attempts"] or "unlimited"}'
             if v.is_student
             else escape(str(pub["max_attempts"] or "unlimited")),
         ),
@@ -466,6 +466,7 @@ def submission_status(request: Request, sub_id: int) -> JSONResponse:
             "text": STATUS_TEXT.get(row["status"], row["status"]),
             "score": None if shown is None else shown[0],
             "max_score": None if shown is None else shown[1],
+            "attempts_used": room(request).store.attempts(row["student_id"], row["assignment_id"]),
             "url": f"/submissions/{sub_id}",
         }
     )

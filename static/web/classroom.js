@@ -2,7 +2,8 @@
 // * A heartbeat while a signed-in student has a page open, so the instructor's dashboard can
 //   list who is connected now.
 // * On an assignment page: when the lab (in the iframe) says it stored a submission
-//   ({type: "motionlab:submitted", id, url}), show it and poll its status until it is graded.
+//   ({type: "motionlab:submitted", id, url}), show it and poll its status until it is graded,
+//   keeping the page's attempt count ("N used of M") up to date.
 // No dependencies, same origin only.
 (function () {
   "use strict";
@@ -24,6 +25,8 @@
         var text = s.text + (s.score === null || s.score === undefined ? "" :
           ": " + (+s.score.toFixed(4)) + " / " + s.max_score);
         box.querySelector(".state").textContent = text;
+        var used = document.getElementById("attempts-used");  // the page's "N used of M"
+        if (used && typeof s.attempts_used === "number") used.textContent = String(s.attempts_used);
         if (s.status === "queued" || s.status === "grading") setTimeout(function () { poll(box, id); }, 1500);
         else box.classList.add("done");
       })
