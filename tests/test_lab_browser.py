@@ -213,13 +213,16 @@ def test_the_v_plot_updates(page):
     from PIL import Image
 
     def v_plot() -> np.ndarray:
-        for attempt in range(3):  # a plot whose range changes is re-created: try again
+        # A plot whose range changes is re-created (more often while V decays through the
+        # decades): the element can go between finding it and the picture. Try again.
+        for attempt in range(8):
             try:
                 png = page.locator(".uplot").first.screenshot(timeout=10_000)
                 return np.asarray(Image.open(io.BytesIO(png)).convert("L")).astype(int)
             except Exception:
-                if attempt == 2:
+                if attempt == 7:
                     raise
+                time.sleep(0.2)
         raise AssertionError("unreachable")
 
     page.get_by_text("Lyapunov function V(t)").first.wait_for(timeout=10_000)
