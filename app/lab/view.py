@@ -15,6 +15,7 @@ import numpy as np
 
 from app.lab import gui as lg
 from app.lab.plots import OKABE_ITO, plot_data
+from app.lab.port import PortFlag
 from app.lab.presets import presets
 from app.lab.scene3d import ArmView, PayloadMarks, Trail, arm_geometry
 from app.lab.session import LabSession
@@ -65,6 +66,7 @@ class LabView(LabTabs):
         self.panels: dict[str, lg.ParamPanel | None] = {"a": None, "b": None}
         self._last_plot = self._last_status = 0.0
         self._status_shown = ""
+        self.port = PortFlag()
         self.plot_updates = 0
         self.closed = False
         self._tick = 0
@@ -214,9 +216,11 @@ class LabView(LabTabs):
         names = sim.controller.title or sim.controller.name
         if s.sim_b is not None:
             names += f" vs {s.sim_b.controller.title or s.sim_b.controller.name}"
+        port = self.port.text(s.scenario)  # interaction scenes: is the contact port passive?
         self.status.content = (
             f"### t = {sim.t:6.2f} s · {st}\n"
             f"real-time factor **{s.rtf:.2f}×** · speed {s.state['speed']} · {names}"
+            + (f"\n\n{port}" if port else "")
         )
         bad = s.message
         if bad:
