@@ -242,6 +242,24 @@ def test_preset_loads_and_runs_headless(slug: str, preset: lessons_mod.Preset) -
     assert linked["compare"] == state["compare"] and linked["speed"] == state["speed"]
 
 
+def test_every_preset_opens_as_a_lab_session() -> None:
+    """What the lab does with a try-it link's state (validate it, build the plant, the
+    controllers and the compared arm) succeeds for every preset that is not pending."""
+    from app.lab.session import LabSession
+
+    opened = 0
+    for _, p in PRESETS:
+        if lessons_mod.missing_for(p):
+            continue
+        state = lessons_mod.preset_state(p)
+        session = LabSession(state, start=False)
+        assert session.scenario["controller"] == state["scenario"]["controller"], p.where
+        assert (session.sim_b is not None) == bool(state["compare"]), p.where
+        session.close()
+        opened += 1
+    assert opened >= len(LESSONS) * 2
+
+
 def test_pending_presets_are_listed_by_name() -> None:
     """Not a skip: a summary of what the lessons still wait for, printed as warnings."""
     pending = {}
