@@ -437,6 +437,24 @@ def test_a_hidden_score_is_not_given_away_by_the_totals(app):
     assert score_text(row["score"], 10.0) in txt(teacher.get("/instructor"))
 
 
+def test_every_shipped_assignment_opens_its_public_scenarios_in_the_lab(app):
+    """static/assignments/*.toml: each public scenario's lab state (as the assignment page
+    links it, with the allowed controller and the fixed values) opens as a lab session."""
+    from app.lab.session import LabSession
+
+    room = app.state.room
+    for path in sorted((ROOT / "static" / "assignments").glob("*.toml")):
+        a, _ = room.add_assignment(path.read_text(), path.name, replace=False)
+        for s in a.public_dict()["public_scenarios"]:
+            state = room.lab_state(a, s["scenario"], None)
+            session = LabSession(state, start=False)
+            name = session.scenario["controller"]["name"]
+            assert not a.allowed_controllers or name in a.allowed_controllers, (path.name, name)
+            for k, v in dict(a.submission.fixed).items():
+                assert session.scenario["controller"]["params"][k] == v, (path.name, k)
+            session.close()
+
+
 def test_the_attempt_limit_is_enforced(app):
     c = join(app, "Tries")
     ids = [int(upload(c).headers["location"].rsplit("/", 1)[1]) for _ in range(3)]
