@@ -162,6 +162,18 @@ def test_join_with_a_code_sets_a_session_and_a_resume_code_signs_in_again(app):
     assert r.status_code == 400 and "cannot contain control characters" in txt(r)
 
 
+def test_the_session_cookie_is_http_only_and_same_site(app):
+    """HttpOnly: no script reads it; SameSite=Lax: another site's form cannot post with it
+    (uploads, follow me, new assignments are POSTs)."""
+    r = client(app).post("/join", data={"code": "ROBOT-1", "name": "Cookie"})
+    cookie = r.headers["set-cookie"].lower()
+    assert "httponly" in cookie and "samesite=lax" in cookie and "max-age=" in cookie
+    form = {"user": "ada", "password": "s3cret"}
+    r = client(app).post("/signin", data=form, follow_redirects=False)
+    cookie = r.headers["set-cookie"].lower()
+    assert "httponly" in cookie and "samesite=lax" in cookie
+
+
 def test_instructor_sign_in_needs_the_password(app):
     r = client(app).post("/signin", data={"user": "ada", "password": "wrong"})
     assert r.status_code == 401 and "wrong user name or password" in txt(r)
