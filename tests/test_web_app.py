@@ -174,6 +174,20 @@ def test_the_session_cookie_is_http_only_and_same_site(app):
     assert "httponly" in cookie and "samesite=lax" in cookie
 
 
+def test_a_display_name_is_text_on_every_page(app):
+    evil = "<img src=x onerror=alert(1)>"
+    c = join(app, evil)
+    sid = int(upload(c).headers["location"].rsplit("/", 1)[1])
+    graded(app, sid)
+    c.post("/api/heartbeat")
+    pages = [c.get(u).text for u in ("/", "/submissions", f"/submissions/{sid}", "/lessons/")]
+    t = instructor(app)
+    pages += [t.get(u).text for u in ("/instructor", f"/submissions/{sid}")]
+    for page in pages:
+        assert evil not in page
+    assert sum("&lt;img src=x onerror=alert(1)&gt;" in p for p in pages) >= 4
+
+
 def test_instructor_sign_in_needs_the_password(app):
     r = client(app).post("/signin", data={"user": "ada", "password": "wrong"})
     assert r.status_code == 401 and "wrong user name or password" in txt(r)
