@@ -101,6 +101,8 @@ def test_controller_override_and_task_space_scenario(tmp_path: Path) -> None:
     ("argv", "text"),
     [
         (["run", "01_ur5_pd_gravity", "--controller", "lqr"], "unknown controller 'lqr'"),
+        (["run", "01_ur5_pd_gravity", "--controller", "lqr"], "available: adaptive_id, "),
+        (["run", "99_nothing"], "catalog scenarios: 01_ur5_pd_gravity, 02_planar2"),
         (["run", "01_ur5_pd_gravity", "--set", "Kp=1"], "valid: K_P, K_D"),
         (["run", "01_ur5_pd_gravity", "--set", "K_P"], "KEY=VALUE"),
         (["run", "01_ur5_pd_gravity", "--set", "K_P=1,2"], "expected 1 or 6 numbers"),
