@@ -160,7 +160,17 @@ def test_browser_session_and_cli_give_the_same_trace(lab, tmp_path):
     tab = pool.connect(server.url)
     s = session_of(server, n)
     tab.set("K_P [N·m/rad]", 150.0, "GuiSliderMessage")
+    tab.set("m true [kg]", 1.0, "GuiSliderMessage")  # a payload the law does not know
     tab.set("duration [s]", 0.5, "GuiNumberMessage")
+    wait_until(
+        lambda: (
+            s.snapshot()["scenario"]["payload"]["true"]["mass"] == 1.0
+            and s.snapshot()["scenario"]["duration"] == 0.5
+            and s.snapshot()["scenario"]["controller"]["params"].get("K_P") == 150.0
+        ),
+        5,
+        "the three edits",
+    )
     s.wait_edits()
     tab.click("Speed", "max")
     tab.click("Run", "Reset")
@@ -182,6 +192,7 @@ def test_browser_session_and_cli_give_the_same_trace(lab, tmp_path):
     )  # 500 steps from t = 0 and the final sample at 0.5 s
     np.testing.assert_array_equal(a, b)
     assert s.snapshot()["scenario"]["controller"]["params"] == {"K_P": 150.0}
+    assert s.snapshot()["scenario"]["payload"]["true"]["mass"] == 1.0
     tab.click("Download the plots (PNG)")  # rendered off the GUI threads, then sent
     wait_until(lambda: len(tab.files.get("plots.png", b"")) > 10_000, 30, "the PNG download")
     assert bytes(tab.files["plots.png"][:8]) == b"\x89PNG\r\n\x1a\n"
