@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from app.web import lessons as lessons_mod
 from app.web.app import create_app
 from app.web.auth import TicketError, make_ticket, read_ticket
 from app.web.html import histogram_counts, score_text
@@ -654,6 +655,9 @@ def test_lessons_are_served_with_lab_links_that_name_the_student(app):
     assert decode_state(code)["classroom"] == {"student": st["id"]}
     assert client(app).get("/lessons/").status_code == 200
     assert client(app).get("/lessons/99_nothing").status_code == 404
+    link = '<a class="classroom" href="/">'  # the way back to assignments and submissions
+    assert link in page and link in c.get("/lessons/").text
+    assert link not in lessons_mod.render_lesson(lessons_mod.load_lesson("01_pd_gravity_offset"))
 
 
 def test_progress_is_kept_per_student(app):

@@ -173,8 +173,12 @@ def test_the_other_pages_in_chromium(front, browser, tmp_path):
     assert mark and not other.locator(".progress-mark").inner_text().strip(), mark
     shot(pg, "lessons_index")
 
-    # a controller file uploaded on the assignment page is graded in the sandbox
-    pg.goto(front.url + "/assignments")
+    # a controller file uploaded on the assignment page is graded in the sandbox; the way there
+    # from a lesson: the bar's classroom link, then Assignments
+    pg.goto(front.url + "/lessons/05_robust")
+    pg.locator(".lesson-bar").get_by_role("link", name="Classroom: assignments").click()
+    pg.wait_for_url(front.url + "/")
+    pg.get_by_role("link", name="Assignments").first.click()
     pg.get_by_role("link", name="Own law, hidden run").click()
     pg.wait_for_selector("h2:has-text('Submit')")
     assert "1 hidden scenario(s) are graded too" in pg.content()

@@ -144,6 +144,7 @@ def _site(request: Request, v: Viewer) -> Any:
         lab_link=link,
         progress=r.store.progress(int(sid)) if v.is_student and sid is not None else None,
         progress_key=f"s{sid}" if v.is_student and sid is not None else "",
+        home_url="/",
     )
 
 

@@ -480,6 +480,8 @@ class Site:
     # browser's; and the localStorage key suffix it is kept under ("" : the anonymous key)
     progress: Mapping[str, Any] | None = None
     progress_key: str = ""
+    # the classroom's home page (assignments, submissions); "" for lessons served on their own
+    home_url: str = ""
 
     def lesson_href(self, slug: str) -> str:
         return f"{self.lessons_url}/{slug}"
@@ -650,6 +652,7 @@ def render_lesson(
     body = (
         '<header class="lesson-bar">'
         f'<a class="home" href="{escape(site.lessons_url)}/">motionlab · lessons</a>'
+        f"{_classroom_link(site)}"
         f'<span class="where">Lesson {lesson.number} of {len(lessons) - 1}</span>{navs}</header>'
         '<div class="lesson-layout"><main class="lesson-text">'
         f'<h1><span class="num">{lesson.number}</span> {escape(lesson.title)}</h1>'
@@ -663,6 +666,15 @@ def render_lesson(
     )
     title = f"{lesson.number} · {lesson.title} — motionlab"
     return _page(title, "lesson-page", body, site, f' data-lesson="{escape(lesson.slug)}"')
+
+
+def _classroom_link(site: Site) -> str:
+    if not site.home_url:
+        return ""
+    return (
+        f'<a class="classroom" href="{escape(site.home_url)}">'
+        "Classroom: assignments, submissions</a>"
+    )
 
 
 def render_index(lessons: list[Lesson] | None = None, site: Site | None = None) -> str:
@@ -681,6 +693,7 @@ def render_index(lessons: list[Lesson] | None = None, site: Site | None = None) 
         '<main class="lesson-index"><h1>motionlab · lessons</h1>'
         '<p class="summary">Nonlinear motion control of robot arms, one controller family at a '
         "time. Each lesson puts the live lab beside the text.</p>"
-        f'<ol class="lessons">{items}</ol></main>'
+        + (f"<p>{_classroom_link(site)}</p>" if site.home_url else "")
+        + f'<ol class="lessons">{items}</ol></main>'
     )
     return _page("motionlab lessons", "lesson-index-page", body, site)
