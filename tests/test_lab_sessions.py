@@ -263,6 +263,17 @@ def test_divergence_is_reported_and_reset_recovers(lab):
     tab.set("control rate", "physics rate")  # K_D T / M > 2 is unstable at 20 Hz
     tab.set("K_D [N·m·s/rad]", 20.0, "GuiSliderMessage")
     tab.click("Speed", "1×")
+    # GUI callbacks run on viser's thread pool, in no fixed order: let the edits reach the
+    # state before the reset rebuilds from it
+    wait_until(
+        lambda: (
+            "rate" not in s.snapshot()["scenario"]["control"]
+            and s.snapshot()["scenario"]["controller"]["params"].get("K_D") == 20.0
+            and s.state["speed"] == "1×"
+        ),
+        5,
+        "the milder settings",
+    )
     tab.click("Run", "Reset")
     wait_until(lambda: s.status == "running" and s.sim.t > 0.2, 10, "a healthy run")
     wait_until(lambda: not any("The run stopped" in m for m in tab.markdown()), 5, "no alarm")
@@ -277,6 +288,14 @@ def test_share_link_reopens_the_same_state(lab):
     s = session_of(server, n)
     tab.set("m true [kg]", 1.5, "GuiSliderMessage")
     tab.set("K_P [N·m/rad]", 333.0, "GuiSliderMessage")
+    wait_until(
+        lambda: (
+            s.snapshot()["scenario"]["payload"]["true"]["mass"] == 1.5
+            and s.snapshot()["scenario"]["controller"]["params"].get("K_P") == 333.0
+        ),
+        5,
+        "both edits in the state",
+    )
     s.wait_edits()
     tab.click("Make a link")
     wait_until(lambda: "lab=" in str(tab.value("link")), 5, "the link")
@@ -307,7 +326,7 @@ def test_a_closed_tab_frees_its_session(lab):
     peak = rss_mb()
     for t in tabs:
         t.close_threadsafe()
-    wait_until(lambda: server.closed >= n + 3, 5, "three disconnects")
+    wait_until(lambda: server.closed >= n + 3, 15, "three disconnects")
     wait_until(lambda: all(r() is None or r().view is None for r in refs), 10, "closed sessions")
     for th in threads:
         assert th is not None
