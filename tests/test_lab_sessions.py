@@ -459,18 +459,23 @@ def test_pause_step_run_and_the_speeds(lab):
     assert s.sim.k == k0 + 3 and s.status == "paused"
     tab.click("Run", "Run")
     wait_until(lambda: s.status == "running" and s.sim.t > t0 + 0.1, 5, "the run going on")
-    rates = {}
+    rates: dict[str, list[float]] = {}
+    ok = {"¼×": lambda r: 0.18 < r < 0.32, "2×": lambda r: 1.6 < r < 2.2, "max": lambda r: r > 2.5}
     for speed in ("¼×", "2×", "max"):
         tab.click("Speed", speed)
         wait_until(lambda sp=speed: s.state["speed"] == sp, 5, speed)
         time.sleep(0.3)
-        w, t = time.perf_counter(), s.sim.t
-        time.sleep(1.5)
-        rates[speed] = (s.sim.t - t) / (time.perf_counter() - w)
+        # up to three 1.5 s windows: another test loading both cores can starve one window
+        # (the lab then falls behind and says so in its RTF); a wrong pace misses all three
+        for _ in range(3):
+            w, t = time.perf_counter(), s.sim.t
+            time.sleep(1.5)
+            rates.setdefault(speed, []).append((s.sim.t - t) / (time.perf_counter() - w))
+            if ok[speed](rates[speed][-1]):
+                break
     print(f"\nsimulated s per wall s: {rates}")
-    assert 0.18 < rates["¼×"] < 0.32, rates
-    assert 1.6 < rates["2×"] < 2.2, rates
-    assert rates["max"] > 2.5, rates
+    for speed, good in ok.items():
+        assert good(rates[speed][-1]), rates
     tab.close_threadsafe()
 
 

@@ -219,6 +219,27 @@ def y_range(series: list[Series]) -> tuple[float, float]:
     return (lo_n, hi_n)
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def decade(yr: tuple[float, float]) -> int:
+    """The power of ten (a multiple of 3) a plot's values are shown in, 0 when they read well
+    as they are. uPlot prints ticks with at most 3 decimals, so a range within ±0.005 would be
+    labelled 0, 0, 0 …: such a plot shows its values ×10⁻³ (or ×10⁻⁶ …) and says so on the
+    axis; so does one beyond ±10⁴."""
+    m = max(abs(yr[0]), abs(yr[1]))
+    if m == 0.0 or not math.isfinite(m) or 1e-2 <= m < 1e4:
+        return 0
+    return 3 * math.floor(math.log10(m) / 3)
+
+
+def scaled_unit(unit: str, k: int) -> str:
+    """The axis unit of values shown ×10^−k, e.g. ('rad', −3) → '×10⁻³ rad'."""
+    if k == 0:
+        return unit
+    return (f"×10{str(k).translate(_SUPERSCRIPT)} " + unit).strip()
+
+
 class RollingPlots:
     """The four live plots of a tab, inside the current viser GUI container."""
 
@@ -232,6 +253,7 @@ class RollingPlots:
         self.layout: dict[str, tuple[str, ...]] = {}
         self.units: dict[str, str] = {}
         self.ranges: dict[str, tuple[float, float]] = {}
+        self.decades: dict[str, int] = {}  # values shown ×10^−k (see decade)
         self.updates = 0
 
     def _axes(self, kind: str, unit: str) -> tuple[dict[str, Any], ...]:
@@ -249,6 +271,12 @@ class RollingPlots:
         h = self.handles.get(kind)
         yr = self._sticky(kind, y_range(series))
         labels = (*labels, f"{yr[0]:g}..{yr[1]:g}")  # a new range re-creates the plot
+        k = decade(yr)
+        if k:  # tiny or huge values: shown ×10^−k, the axis says so
+            f = 10.0**-k
+            data = (data[0], *[v * f for v in data[1:]])
+        shown = (yr[0] * 10.0**-k, yr[1] * 10.0**-k)
+        self.decades[kind] = k
         if not series:  # nothing to show (a law without signals or without V): no plot
             if h is not None:
                 h.remove()
@@ -259,7 +287,7 @@ class RollingPlots:
             if h is not None:
                 h.remove()
             with self.container:
-                self.handles[kind] = self._add(kind, data, series, unit, yr)
+                self.handles[kind] = self._add(kind, data, series, scaled_unit(unit, k), shown)
             self.layout[kind] = labels
             self.units[kind] = unit
             self.ranges[kind] = yr

@@ -1,0 +1,48 @@
+"""Tiny or huge values in a live plot are shown ×10^k with the power on the axis: uPlot prints
+ticks with at most three decimals, so a V(t) that has decayed to 10⁻⁴ would otherwise be
+labelled 0, 0, 0, 0 (seen in a screenshot of a settled planar2 run)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import viser
+
+from app.lab.plots import RollingPlots, Series, decade, scaled_unit
+
+
+def test_decade_leaves_readable_ranges_alone():
+    assert decade((0.0, 1.0)) == decade((-0.02, 0.01)) == decade((0.0, 5000.0)) == 0
+    assert decade((0.0, 5e-4)) == -6 and decade((0.0, 5e-3)) == -3 and decade((-2e-3, 0)) == -3
+    assert decade((0.0, 2e5)) == 3 and decade((0.0, 0.0)) == 0
+    assert scaled_unit("rad", -3) == "×10⁻³ rad" and scaled_unit("", -6) == "×10⁻⁶"
+    assert scaled_unit("N", 0) == "N"
+
+
+@pytest.fixture(scope="module")
+def server():
+    s = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    yield s
+    s.stop()
+
+
+@pytest.mark.parametrize("peak", [3e-4, 0.4, 2e5])
+def test_the_plot_shows_scaled_values_and_says_so(server, peak):
+    plots = RollingPlots(server.gui, server.gui.add_folder(f"p{peak}"))
+    x = np.linspace(0.0, 1.0, 50)
+    v = peak * np.exp(-3 * x)
+    plots.update("error", x, [Series("‖e‖ A", v, "#0072B2")], unit="rad")
+    h = plots.handles["error"]
+    k = decade(plots.ranges["error"])
+    label = h.axes[1]["label"]
+    lo, hi = h.scales["y"]["range"]
+    shown = np.asarray(h.data[1])
+    np.testing.assert_allclose(shown, v * 10.0**-k)  # the values as the axis labels them
+    assert 1.0 <= hi < 1000.0 or k == 0
+    assert lo <= shown.min() and shown.max() <= hi
+    if k == 0:
+        assert label == "e [rad]"
+    else:
+        assert label == f"e [{scaled_unit('rad', k)}]" and "×10" in label
+    plots.update("error", x, [Series("‖e‖ A", 0.5 * v, "#0072B2")], unit="rad")  # in place
+    np.testing.assert_allclose(np.asarray(plots.handles["error"].data[1]), 0.5 * v * 10.0**-k)
