@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,7 +78,6 @@ class _NoParams:
     pass
 
 
-@register
 class _Crashing(Controller):
     """Test double of a student's controller that raises after a while."""
 
@@ -91,7 +91,6 @@ class _Crashing(Controller):
         return np.zeros(self.nv)
 
 
-@register
 class _BadShape(Controller):
     name = "_test_bad_shape"
     family = "test"
@@ -101,7 +100,6 @@ class _BadShape(Controller):
         return np.zeros(self.nv + 1)
 
 
-@register
 class _NaN(Controller):
     name = "_test_nan"
     family = "test"
@@ -111,6 +109,22 @@ class _NaN(Controller):
         return np.full(self.nv, np.nan)
 
 
+@pytest.fixture
+def doubles() -> Iterator[None]:
+    """The test doubles in the registry for this test only: other tests list every registered
+    law (the catalog covers each, the CLI names them) and must not meet them."""
+    from controllers.base import _REGISTRY
+
+    for cls in (_Crashing, _BadShape, _NaN):
+        register(cls)
+    try:
+        yield
+    finally:
+        for cls in (_Crashing, _BadShape, _NaN):
+            _REGISTRY.pop(cls.name, None)
+
+
+@pytest.mark.usefixtures("doubles")
 def test_crashing_controller_is_reported_not_raised() -> None:
     sim = Simulation(scen(), controller="_test_crashing")
     tr = sim.run()
@@ -126,6 +140,7 @@ def test_crashing_controller_is_reported_not_raised() -> None:
         ("_test_nan", "diverged", "non-finite torque"),
     ],
 )
+@pytest.mark.usefixtures("doubles")
 def test_bad_torques(name: str, status: str, text: str) -> None:
     sim = Simulation(scen(), controller=name)
     sim.run()

@@ -182,10 +182,12 @@ def _student_submits_gains_from_the_lab_and_sees_the_grade(world, student):
     thumb.focus()
     thumb.press("ArrowRight")
     thumb.press("ArrowRight")
-    wait_until(
-        lambda: view.session.snapshot()["scenario"]["controller"]["params"]["omega"] > before,
+    shown = float(thumb.get_attribute("aria-valuenow") or "nan")  # the page's value, both steps
+    assert shown > before
+    wait_until(  # both key presses have reached the session (not only the first)
+        lambda: view.session.snapshot()["scenario"]["controller"]["params"]["omega"] == shown,
         10,
-        "the slider's edit",
+        "the slider's edits",
     )
     view.session.wait_edits()
     tuned = view.session.snapshot()["scenario"]["controller"]["params"]["omega"]
