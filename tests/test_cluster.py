@@ -216,7 +216,9 @@ def test_a_killed_worker_is_replaced_and_its_tab_comes_back_in_its_last_state(fr
     back = front.open("phoenix")  # what viser's page does: connect again, same address
     t_back = time.monotonic() - t0
     assert any("last configuration" in m for m in back.markdown())
-    assert back.value("m true [kg]") == 2.5
+    # the slider's value arrives in its own update after the GUI (a loaded machine can show
+    # the status line first): wait for it, it must be the edited 2.5 kg, not the default
+    wait_until(lambda: back.value("m true [kg]") == 2.5, 10, "the restored payload slider")
     assert front.pool.seats["phoenix"].worker != name  # placed on the live worker
     wait_until(lambda: victim.restarts == restarts + 1 and victim.state == "up", 20, "restart")
     t_up = time.monotonic() - t0

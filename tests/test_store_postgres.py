@@ -83,14 +83,20 @@ def pg_url() -> Iterator[str]:
     opts = f"-k {base} -p {port} -c listen_addresses='' -c fsync=off"
     run(str(BIN / "pg_ctl"), "-D", str(data), "-o", opts, "-l", str(base / "server.log"),
         "-w", "-t", "60", "start")  # fmt: skip
+    for db in ("roundtrip", "classroom"):  # one database per test: no test waits on another's locks
+        run(str(BIN / "createdb"), "-h", str(base), "-p", str(port), "-U", "motionlab", db)
     try:
-        yield f"postgresql+psycopg://motionlab@/postgres?host={base}&port={port}"
+        # a statement waiting over 30 s for a lock fails instead of hanging the suite
+        yield f"postgresql+psycopg://motionlab@/{{db}}?host={base}&port={port}" + (
+            "&options=-c%20lock_timeout%3D30000"
+        )
     finally:
         run(str(BIN / "pg_ctl"), "-D", str(data), "-m", "immediate", "stop")
         shutil.rmtree(base, ignore_errors=True)
 
 
 def test_the_store_round_trip_on_postgresql(pg_url):
+    pg_url = pg_url.format(db="roundtrip")
     s = Store(pg_url)
     assert s.engine.dialect.name == "postgresql"
     store_mod.meta.drop_all(s.engine)
@@ -98,6 +104,7 @@ def test_the_store_round_trip_on_postgresql(pg_url):
     _round_trip(s)
     with s.engine.connect() as c:  # the schema is PostgreSQL's own, made by Store on start
         tables = set(sa.inspect(c).get_table_names())
+        assert c.execute(sa.text("SHOW lock_timeout")).scalar() == "30s"
     assert {t.name for t in store_mod.meta.sorted_tables} <= tables
     s.close()
     again = Store(pg_url)  # a restart: the schema exists, the data is there
@@ -106,9 +113,7 @@ def test_the_store_round_trip_on_postgresql(pg_url):
 
 
 def test_the_classroom_grades_and_exports_on_postgresql(pg_url, tmp_path):
-    s = Store(pg_url)
-    store_mod.meta.drop_all(s.engine)  # a fresh database: the app makes the schema on start
-    s.close()
+    pg_url = pg_url.format(db="classroom")  # an empty database: the app makes the schema
     (tmp_path / "quick.toml").write_text(QUICK)
     settings = Settings(
         database=pg_url,

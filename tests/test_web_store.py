@@ -85,9 +85,9 @@ def _round_trip(s: Store) -> None:
     assert s.progress(st["id"])["answered"]["l\ufffd/q"]["prediction"] == "p\ufffd"
     token = s.new_session("student", student_id=st["id"])
     assert s.session(token)["student_id"] == st["id"] and s.session("forged") is None
-    assert token not in json.dumps(
-        [dict(r._mapping) for r in s.engine.connect().execute(sa.select(store_mod.sessions)).all()]
-    )  # only the hash is stored
+    with s.engine.connect() as c:  # closed at once: an open transaction would hold a lock
+        rows = [dict(r._mapping) for r in c.execute(sa.select(store_mod.sessions)).all()]
+    assert token not in json.dumps(rows)  # only the hash is stored
 
 
 def test_sqlite_is_wal_with_full_sync_and_the_schema_is_made_on_start(tmp_path):
