@@ -452,8 +452,8 @@ def test_two_remote_workers_register_over_loopback_and_take_students():
         lost = f.pool.seats["far-0"].worker
         procs[int(lost[-1])].kill()
         wait_until(tabs[0].closed.is_set, 10, "the tab of the lost worker closed")
-        back = f.open("far-0")
-        assert back.value("m true [kg]") == 0.5
+        back = f.open("far-0")  # its restored payload may follow the first status line
+        wait_until(lambda: back.value("m true [kg]") == 0.5, 10, "the restored payload slider")
         assert f.pool.seats["far-0"].worker != lost
         assert intruder.poll() is None and "intruder" not in str(f.pool.workers)
         req = urllib.request.Request(

@@ -6,35 +6,18 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from app.lab.presets import default_scenario_dict
 from app.lab.share import encode_state
 from app.lab.wsclient import wait_until
+from tests.browser import ARTIFACTS, CHROMIUM, FLAGS, require_chromium
 from tests.test_cluster import Front
 
-CHROMIUM = os.environ.get("MOTIONLAB_CHROMIUM", "/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-ARTIFACTS = Path(__file__).parent / "artifacts"
 pytestmark = pytest.mark.browser
-
-if not Path(CHROMIUM).exists():
-    msg = f"*** BROWSER TESTS SKIPPED: no Chromium at {CHROMIUM} (apt-get install chromium) ***"
-    print(f"\n{msg}\n", file=sys.stderr)
-    pytest.skip(msg, allow_module_level=True)
+require_chromium()
 
 
 def test_the_lab_through_the_front_survives_its_worker(tmp_path):

@@ -10,8 +10,6 @@ the V(t) plot updates, compare mode draws a second arm. Screenshots of the main 
 from __future__ import annotations
 
 import io
-import os
-import sys
 import time
 from pathlib import Path
 
@@ -20,25 +18,10 @@ import pytest
 
 from app.lab.server import LabServer
 from app.lab.wsclient import wait_until
+from tests.browser import ARTIFACTS, CHROMIUM, FLAGS, require_chromium
 
-CHROMIUM = os.environ.get("MOTIONLAB_CHROMIUM", "/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-ARTIFACTS = Path(__file__).parent / "artifacts"
 pytestmark = pytest.mark.browser
-
-if not Path(CHROMIUM).exists():
-    msg = f"*** BROWSER TESTS SKIPPED: no Chromium at {CHROMIUM} (apt-get install chromium) ***"
-    print(f"\n{msg}\n", file=sys.stderr)
-    pytest.skip(msg, allow_module_level=True)
+require_chromium()
 
 
 @pytest.fixture(scope="module")

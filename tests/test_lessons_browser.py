@@ -19,22 +19,12 @@ import pytest
 
 from app.lab.share import code_from_request_path, decode_state
 from app.web import lessons as lessons_mod
+from tests.browser import CHROMIUM, FLAGS
 
 pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parents[1]
 ARTIFACTS = ROOT / "tests" / "artifacts"
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 # The lab stand-in: tells the lesson page that the run is over, as the real lab may.
 LAB_STUB = (
     "<!doctype html><html><body style='font:20px sans-serif;background:#dde'>"
@@ -115,7 +105,7 @@ def server() -> Iterator[_Server]:
 
 @pytest.fixture(scope="module")
 def page(server: _Server) -> Iterator[object]:
-    if not CHROMIUM.exists():
+    if not Path(CHROMIUM).exists():
         msg = (
             "SKIPPED LOUDLY: no /usr/bin/chromium, the lesson browser tests did not run "
             "(apt-get install chromium)"
@@ -126,7 +116,7 @@ def page(server: _Server) -> Iterator[object]:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
         pg = browser.new_page(viewport={"width": 1600, "height": 1000})
         pg.requests = []  # type: ignore[attr-defined]
         pg.on("request", lambda r: pg.requests.append(r.url))  # type: ignore[attr-defined]

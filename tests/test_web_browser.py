@@ -12,9 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 import socket
-import sys
 import threading
 from pathlib import Path
 
@@ -22,26 +20,11 @@ import pytest
 
 from app.lab.server import LabServer
 from app.lab.wsclient import wait_until
+from tests.browser import ARTIFACTS, CHROMIUM, FLAGS, require_chromium
 from tests.test_web_app import QUICK
 
-CHROMIUM = os.environ.get("MOTIONLAB_CHROMIUM", "/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-ARTIFACTS = Path(__file__).parent / "artifacts"
 pytestmark = pytest.mark.browser
-
-if not Path(CHROMIUM).exists():
-    msg = f"*** BROWSER TESTS SKIPPED: no Chromium at {CHROMIUM} (apt-get install chromium) ***"
-    print(f"\n{msg}\n", file=sys.stderr)
-    pytest.skip(msg, allow_module_level=True)
+require_chromium()
 
 
 def _free_port() -> int:

@@ -12,35 +12,19 @@ tests/artifacts/web_page_*.png. Skipped loudly without /usr/bin/chromium.
 
 from __future__ import annotations
 
-import os
 import socket
-import sys
 import threading
 from pathlib import Path
 
 import pytest
 
 from app.lab.wsclient import wait_until
+from tests.browser import ARTIFACTS, CHROMIUM, FLAGS, require_chromium
 from tests.test_grading_sandbox import PD_GRAVITY
 from tests.test_web_app import OWN_LAW, QUICK
 
-CHROMIUM = os.environ.get("MOTIONLAB_CHROMIUM", "/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
-ARTIFACTS = Path(__file__).parent / "artifacts"
 pytestmark = pytest.mark.browser
-
-if not Path(CHROMIUM).exists():
-    msg = f"*** BROWSER TESTS SKIPPED: no Chromium at {CHROMIUM} (apt-get install chromium) ***"
-    print(f"\n{msg}\n", file=sys.stderr)
-    pytest.skip(msg, allow_module_level=True)
+require_chromium()
 
 # OWN_LAW with a hidden run too, so the instructor's page has a run the student does not see
 OWN_LAW_HIDDEN = (
