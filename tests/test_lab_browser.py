@@ -18,7 +18,7 @@ import pytest
 
 from app.lab.server import LabServer
 from app.lab.wsclient import wait_until
-from tests.browser import ARTIFACTS, CHROMIUM, FLAGS, require_chromium
+from tests.browser import ARTIFACTS, require_chromium
 
 pytestmark = pytest.mark.browser
 require_chromium()
@@ -29,16 +29,6 @@ def lab():
     server = LabServer("127.0.0.1", 0)
     yield server
     server.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture()

@@ -20,7 +20,7 @@ import pytest
 
 from app.lab.server import LabServer
 from app.lab.wsclient import wait_until
-from tests.browser import ARTIFACTS, CHROMIUM, FLAGS, require_chromium
+from tests.browser import ARTIFACTS, require_chromium
 from tests.test_web_app import QUICK
 
 pytestmark = pytest.mark.browser
@@ -75,16 +75,6 @@ def world(tmp_path_factory):
     w = World(tmp_path_factory.mktemp("webbrowser"))
     yield w
     w.close()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from app.lab.wsclient import wait_until
-from tests.browser import ARTIFACTS, CHROMIUM, FLAGS, require_chromium
+from tests.browser import ARTIFACTS, require_chromium
 from tests.test_grading_sandbox import PD_GRAVITY
 from tests.test_web_app import OWN_LAW, QUICK
 
@@ -80,16 +80,6 @@ def front(tmp_path_factory):
     f = Front(tmp_path_factory.mktemp("webpages"))
     yield f
     f.close()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield b
-        b.close()
 
 
 def _context(browser, front):
