@@ -511,6 +511,15 @@ class Robot:
         self.nominal = self.nominal.with_link_mass_scale(scale)
 
 
+def _can_touch(m: mujoco.MjModel) -> bool:
+    """Whether any contact can ever arise in ``m``: a geom that collides (contype or
+    conaffinity set), an explicit contact pair, or a flex. The bare arms have none (their
+    geoms are drawn, not collided); an interaction scene's wall and tool ball collide. With none,
+    MuJoCo's collision pass finds nothing but still runs at every RK4 stage (≈ 2.5 µs of a
+    13 µs UR5 step, measured), and disabling it leaves the trajectory identical bit for bit."""
+    return bool(m.npair or m.nflex or np.any(m.geom_contype) or np.any(m.geom_conaffinity))
+
+
 def _per_joint(name: str, value: float | Sequence[float] | np.ndarray, nv: int) -> np.ndarray:
     a = np.asarray(value, dtype=float)
     if a.ndim == 0:
@@ -568,6 +577,8 @@ def build_robot(
     mj_model.opt.timestep = timestep
     mj_model.opt.integrator = INTEGRATORS[integrator]
     mj_model.opt.gravity = (0.0, 0.0, -GRAVITY if gravity else 0.0)
+    if not _can_touch(mj_model):  # nothing can collide: skip the collision pass
+        mj_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
     model = base.pin_model.copy()
     model.armature = armature_v.copy()

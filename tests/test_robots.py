@@ -188,6 +188,30 @@ def test_integrators_and_gravity() -> None:
     assert np.allclose(bias, robot.truth.C(q, dq) @ dq, rtol=1e-12, atol=1e-14)
 
 
+def test_the_collision_pass_is_skipped_only_where_nothing_can_collide() -> None:
+    contact = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    for name in robot_names():
+        m = build_robot(name).mj_model
+        can_touch = bool(m.npair or m.nflex or m.geom_contype.any() or m.geom_conaffinity.any())
+        assert bool(m.opt.disableflags & contact) == (not can_touch), name
+    assert build_robot("ur5").mj_model.opt.disableflags & contact  # the bare arm: drawn only
+    assert not build_robot("ur5_wall").mj_model.opt.disableflags & contact  # the wall collides
+    # the skipped pass changes nothing: the same torques give the same motion, bit for bit
+    # (friction on, so MuJoCo's constraint solver has rows to solve)
+    m = build_robot("ur5", friction=0.5, damping=0.1).mj_model
+    assert m.opt.disableflags & contact
+    runs = []
+    for flags in (m.opt.disableflags, m.opt.disableflags & ~contact):
+        m.opt.disableflags = flags
+        d = mujoco.MjData(m)
+        rng = np.random.default_rng(3)
+        for _ in range(1500):
+            d.ctrl[:] = rng.normal(size=m.nu) * 30.0
+            mujoco.mj_step(m, d)
+        runs.append((d.qpos.copy(), d.qvel.copy()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+
+
 # --- MuJoCo plant == Pinocchio truth ----------------------------------------------------------
 
 
