@@ -46,3 +46,32 @@ def test_the_plot_shows_scaled_values_and_says_so(server, peak):
         assert label == f"e [{scaled_unit('rad', k)}]" and "×10" in label
     plots.update("error", x, [Series("‖e‖ A", 0.5 * v, "#0072B2")], unit="rad")  # in place
     np.testing.assert_allclose(np.asarray(plots.handles["error"].data[1]), 0.5 * v * 10.0**-k)
+
+
+def test_the_lean_data_update_queues_what_the_setter_queues(server):
+    """RollingPlots sends a plot's new window through send_data, not the handle's setter (viser
+    1.1.1 internals: the handle's props, its uuid and the GUI's message queue). The message and
+    the handle's state must be the setter's, or the tab would draw something else."""
+    plots = RollingPlots(server.gui, server.gui.add_folder("lean"))
+    x = np.linspace(0.0, 1.0, 40)
+    plots.update("error", x, [Series("‖e‖", np.sin(x), "#0072B2")], unit="rad")
+    h = plots.handles["error"]
+    queue = h._impl.gui_api._websock_interface
+    sent: list = []
+    real = queue.queue_message
+    queue.queue_message = lambda m: (sent.append(m), real(m))[1]
+    try:
+        data = (x.copy(), np.cos(x))
+        h.data = data  # the stock setter
+        plots.update("error", x, [Series("‖e‖", np.cos(x), "#0072B2")], unit="rad")
+    finally:
+        queue.queue_message = real
+    assert len(sent) == 2, "one message each (the second update changed only the data)"
+    stock, lean = sent
+    assert type(stock) is type(lean) and stock.uuid == lean.uuid == h._impl.uuid
+    assert stock.updates.keys() == lean.updates.keys() == {"data"}
+    for a, b in zip(stock.updates["data"], lean.updates["data"], strict=True):
+        assert a.dtype == b.dtype == np.float64
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(h.data, lean.updates["data"], strict=True):  # the handle holds it too
+        np.testing.assert_array_equal(a, b)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from viser._messages import GuiUpdateMessage
 
 from app.lab.signals import GROUPS, group_signals
 from scenes.trace import Trace
@@ -50,6 +51,21 @@ LABEL_FONT = "bold 15px sans-serif"
 B_DASH = (7, 4)  # the compared law's curves
 REL_FLOOR = 1e-9  # of the largest |value| the run has shown on an axis: below it, 0
 ABS_FLOOR = 1e-12
+
+
+def send_data(h: Any, data: tuple[np.ndarray, ...]) -> None:
+    """``h.data = data`` for a uPlot handle, queued as its setter would queue it but without
+    the setter's per-assignment cast: viser 1.1.1 walks the tuple against its type hint and
+    builds ``npt.NDArray[...]`` aliases to compare for every array, 0.67 ms of a 1.3 ms plot
+    update of a UR5 tab (cProfile; static/docs/cluster.md). ``data``: float64 arrays made for
+    this update (nothing else holds them, so the message needs no copy). viser internals, as
+    the arm's joint frames (app.lab.scene3d); tests/test_lab_plot_scale.py compares the message
+    with the setter's."""
+    impl = h._impl
+    if impl.removed:
+        return
+    impl.props.data = data
+    impl.gui_api._websock_interface.queue_message(GuiUpdateMessage(impl.uuid, {"data": data}))
 
 
 def window_indices(t: np.ndarray, window: float, max_points: int) -> np.ndarray:
@@ -533,7 +549,7 @@ class RollingPlots:
             h.legend = legend
             h.data = data
         else:
-            h.data = data
+            send_data(h, data)
         self.config[p.key] = config
         self.updates += 1
 
