@@ -21,7 +21,9 @@ def _session(speed: str, duration: float = 60.0) -> LabSession:
 
 def test_tabs_on_one_thread_keep_their_pace_beside_a_tab_at_max_speed():
     stepper = Stepper()
-    fast, a, b = _session("max"), _session("1×"), _session("1×")
+    # the max-speed tab's run is long enough not to end during the test: at 30 sim-s a second
+    # (a quiet machine) a 60 s run ended before the check that it goes on after b's fault
+    fast, a, b = _session("max", duration=3600.0), _session("1×"), _session("1×")
     try:
         for s in (fast, a, b):
             s.start(stepper)
@@ -97,13 +99,13 @@ def test_a_tab_at_max_speed_gets_only_what_the_tabs_with_a_pace_leave():
     stepper = Stepper()
     fast, a = _session("max"), _session("¼×")
     try:
-        step = a._step_all
+        step = a.sim.step  # (the control step itself: the session's lean loop calls it)
 
         def heavy() -> bool:
             time.sleep(0.0026)
             return step()
 
-        a._step_all = heavy  # type: ignore[method-assign]
+        a.sim.step = heavy  # type: ignore[method-assign]
         for s in (fast, a):
             s.start(stepper)
         wait_until(lambda: a.sim.t > 0.0 and fast.sim.t > 0.0, 10, "both tabs' first steps")
@@ -213,13 +215,13 @@ def test_tabs_that_keep_their_pace_keep_the_display_rate_and_a_slow_one_lowers_i
                 f"the CPU for {TABS} tabs): (slowest pace, largest lag each half second): {seen}"
             )
         slow = tabs[0]
-        step = slow._step_all
+        step = slow.sim.step  # (the control step itself: the session's lean loop calls it)
 
         def sluggish() -> bool:  # a control period (1 ms of sim, 4 ms of real time at ¼×) in 8 ms
             time.sleep(0.008)
             return step()
 
-        slow._step_all = sluggish  # type: ignore[method-assign]
+        slow.sim.step = sluggish  # type: ignore[method-assign]
         time.sleep(1.2)
         lags = pace_lags(tabs)
         gov.decide(lags, idle_cores=1.0)

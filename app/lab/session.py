@@ -321,6 +321,37 @@ class LabSession(LiveEdits):
             self.finished = True
         return advanced
 
+    def _run_to(self, target: float, limit: float) -> bool:
+        """Control steps until the simulation time reaches ``target`` or the clock ``limit``;
+        True when an edit, a Pause, the run's end or a failure stopped them first. One running
+        simulation (no compare) takes a lean loop: the same steps and checks as
+        :meth:`_step_all` each period, without its per-step list and end tests (1.8 of a
+        UR5 tab's 30 µs a step in the lab before; static/docs/cluster.md)."""
+        sim = self.sim
+        if self.sim_b is not None or not sim.running or self.finished:
+            while sim.t < target - 1e-9 and time.perf_counter() < limit:
+                if not self._step_all() or self.edits or self.finished or self.paused:
+                    return True
+            return False
+        if not self.first_step_wall:
+            self.first_step_wall = time.time()
+        end = float(self.scenario["duration"]) - 0.5 * sim.control_dt  # as _at_end
+        goal = min(target - 1e-9, end)
+        step, clock, edits = sim.step, time.perf_counter, self.edits
+        while sim.t < goal and clock() < limit:
+            ok = step()
+            self.steps += 1
+            if not ok or edits or self.paused:
+                break
+        else:
+            if sim.t < end:
+                return False  # the target or the limit: the run goes on
+        if self._at_end(sim) and not self.finished:
+            if sim.running:
+                sim.finish()
+            self.finished = True
+        return True
+
     def frame_period(self) -> float:
         """s between two frames: this tab's rate, or the process's when that is lower (a busy
         lab lowers every tab's rate together so that the physics keeps real time)."""
@@ -384,10 +415,7 @@ class LabSession(LiveEdits):
         else:
             w0, s0 = self._rtf_mark
             target = s0 + speed * (frame_end - w0)
-            while self.sim.t < target - 1e-9 and time.perf_counter() < limit:
-                if not self._step_all() or self.edits or self.finished or self.paused:
-                    stopped = True  # a Pause holds the time at once, not at the frame's end
-                    break
+            stopped = self._run_to(target, limit)  # a Pause holds the time at once
             now = time.perf_counter()
             if not stopped and self.sim.t < target - 1e-9 and now < frame_end:
                 return now  # cut at the slice's end: the rest after the other tabs
