@@ -25,6 +25,15 @@ _SCALAR = ("t", "V", "Vdot_bound")
 _WINDOW = 5  # control periods each side for the relative slack of violations()
 
 
+class _ViolationCache:
+    """Trace.violations' final values of samples ``start`` … ``upto`` − 1 for ``key``."""
+
+    __slots__ = ("key", "start", "upto", "values")
+
+    def __init__(self, key: tuple[Any, ...], start: int, upto: int, values: np.ndarray) -> None:
+        self.key, self.start, self.upto, self.values = key, start, upto, values
+
+
 class Trace:
     """Recorded signals of a run. Arrays are views of the filled part: ``trace.q`` is (N, nv)."""
 
@@ -45,6 +54,9 @@ class Trace:
         self.status = "ok"
         self.message = ""
         self._n = 0
+        self._epoch = 0  # +1 whenever recorded rows change (a roll, a certificate filled in)
+        self._peak: tuple[int, int, float] | None = None  # (epoch, rows seen, max |V|)
+        self._viol: _ViolationCache | None = None
         self._cap = max(2, capacity)
         self._buf: dict[str, np.ndarray] = {}
         for k in _SCALAR:
@@ -74,6 +86,7 @@ class Trace:
                     a[:keep] = a[self._n - keep : self._n]
                     a[keep:] = np.nan
             self._n = keep
+            self._epoch += 1
             return
         new = self._cap * 2
         if self.max_samples is not None:
@@ -135,6 +148,7 @@ class Trace:
         """Set V and the V̇ bound of the first rows, from a certificate evaluated after the run
         (a student's ``lyapunov()`` in the grader's separate sandbox)."""
         n = min(len(V), self._n)
+        self._epoch += 1
         self._buf["V"][:n] = V[:n]
         self._buf["Vdot_bound"][:n] = bound[:n]
 
@@ -196,10 +210,41 @@ class Trace:
         without a certificate (NaN) never count.
 
         ``start``: only samples ``start`` … N − 1 (the live plot's window; the same values as
-        ``violations()[start:]``, at a cost that does not grow with the run).
+        ``violations()[start:]``, at a cost that does not grow with the run). Values that can
+        no longer change (every sample within ±5 periods recorded, V's scale the same) are kept
+        from the last call, so a live plot asking again a few hundred samples later computes
+        only those (a UR5 tab's 10 s window: 0.17 ms a plot update before).
         """
+        N = self._n
+        start = min(max(0, start), N)
+        scale = self._v_scale()
+        key = (self._epoch, rtol, floor, scale)
+        c = self._viol
+        if c is None or c.key != key or not (c.start <= start <= c.upto):
+            c = self._viol = _ViolationCache(key, start, start, np.zeros(0, dtype=bool))
+        fresh = self._violations(rtol, floor, c.upto, scale)  # samples c.upto … N − 1
+        out = np.concatenate((c.values[start - c.start :], fresh))
+        upto = max(c.upto, N - 1 - _WINDOW)  # before it, the values are final
+        c.values = np.concatenate((c.values, fresh[: upto - c.upto]))
+        c.upto = upto
+        return out
+
+    def _v_scale(self) -> float:
+        """max(1, V's largest |value| over the recorded rows): the floor's scale, kept up to
+        date row by row (the same maximum as over all rows at once)."""
+        n, V = self._n, self._buf["V"]
+        p = self._peak
+        if p is None or p[0] != self._epoch or p[1] > n:
+            p = (self._epoch, 0, 0.0)
+        new = V[p[1] : n]
+        new = new[np.isfinite(new)]
+        peak = max(p[2], float(np.max(np.abs(new)))) if new.size else p[2]
+        self._peak = (self._epoch, n, peak)
+        return max(1.0, peak)
+
+    def _violations(self, rtol: float, floor: float, start: int, scale: float) -> np.ndarray:
+        """:meth:`violations` for samples ``start`` … N − 1, computed from the rows."""
         V_all = self.V
-        start = min(max(0, start), V_all.size)
         s0 = max(0, start - _WINDOW - 1)  # the slack's window reaches back _WINDOW samples
         V, bound, t = V_all[s0:], self.Vdot_bound[s0:], self.t[s0:]
         out = np.zeros(V.size, dtype=bool)
@@ -211,8 +256,6 @@ class Trace:
         finite = np.isfinite(dV) & np.isfinite(ib)
         if not finite.any():
             return out[start - s0 :]
-        Vf = V_all[np.isfinite(V_all)]  # the scale: V's largest value over the whole run
-        scale = max(1.0, float(np.max(np.abs(Vf)))) if Vf.size else 1.0
         excess = np.where(finite, dV - ib, 0.0)
         mag = np.where(finite, np.abs(dV) + np.abs(ib), 0.0)
         w = _WINDOW

@@ -257,7 +257,10 @@ class LabView(LabTabs):
                 self._last_status = now
                 self._status_shown = st
                 self._status(s)
-            if fresh or now - self._last_plot >= 1.0 / PLOT_HZ:
+            # the plots' rate falls with the display's when a busy process lowers it (their
+            # updates are half of what frames cost a saturated worker: static/docs/cluster.md)
+            slower = max(1.0, s.display_hz * s.frame_period())
+            if fresh or now - self._last_plot >= slower / PLOT_HZ:
                 self._last_plot = now
                 self._plots(s)
 
