@@ -566,3 +566,30 @@ def test_a_tab_that_has_taken_its_frames_is_not_backlogged(lab):
     wait_until(lambda: not view.backlogged(), 60, "the paused tab's frames taken")
     assert view.skipped >= 0
     c.close_threadsafe()
+
+
+def test_the_plots_slow_down_with_the_display_when_the_process_lowers_its_rate(lab):
+    """A busy lab process lowers every tab's display rate together (app.lab.pace); the plots,
+    the largest part of a frame, fall with it: at half the display rate, half the plots."""
+    from app.lab.pace import DisplayGovernor
+    from app.lab.tabs import PLOT_HZ
+
+    server, pool = lab
+    n = server.opened
+    tab = pool.connect(server.url)
+    s = session_of(server, n)
+    view = max(server.views.items())[1]
+    wait_until(lambda: s.sim.t > 0.2, 20, "the run")
+    s.display_hz = 20.0
+    s.pace = DisplayGovernor(20.0)  # this tab's own: the process's would change it meanwhile
+    s.pace.hz = 5.0  # a quarter of the rate: frames at 5 Hz, plots at PLOT_HZ / 4
+    time.sleep(0.6)  # (the next frame comes at the new rate)
+    p0, f0, t0 = view.plot_updates, s.frames, time.perf_counter()
+    time.sleep(4.0)
+    wall = time.perf_counter() - t0
+    plots, frames = (view.plot_updates - p0) / wall, (s.frames - f0) / wall
+    assert frames <= 5.0 * 1.1 and plots > 0.0, (frames, plots)
+    assert plots <= PLOT_HZ / 4 * 1.3 + 0.25, (
+        f"plots at {plots:.2f}/s with frames at {frames:.2f}/s"
+    )
+    tab.close_threadsafe()
