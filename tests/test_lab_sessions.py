@@ -593,3 +593,31 @@ def test_the_plots_slow_down_with_the_display_when_the_process_lowers_its_rate(l
         f"plots at {plots:.2f}/s with frames at {frames:.2f}/s"
     )
     tab.close_threadsafe()
+
+
+def test_the_arm_s_joint_rotations_at_once_are_pinocchio_s():
+    """ArmView sends every joint frame's rotation computed at once from q (JointRotations):
+    for every catalog robot's drawn model they are Pinocchio's joint placements at random
+    configurations, and a model whose joints are not all one-dof is left to Pinocchio."""
+    import pinocchio as pin
+
+    from app.lab.scene3d import JointRotations, arm_geometry, quat_matrix
+    from scenes.robots import robot_names
+
+    rng = np.random.default_rng(11)
+    for name in robot_names():
+        model = arm_geometry(name).model
+        rot = JointRotations.of(model)
+        assert rot is not None, name
+        data = model.createData()
+        for _ in range(20):
+            q = rng.uniform(-3.0, 3.0, model.nq)
+            pin.forwardKinematics(model, data, q)
+            for i, wxyz in enumerate(rot(q), start=1):
+                assert abs(np.linalg.norm(wxyz) - 1.0) < 1e-12
+                np.testing.assert_allclose(
+                    quat_matrix(np.array(wxyz)), data.liMi[i].rotation, atol=1e-12, err_msg=name
+                )
+    ball = pin.Model()
+    ball.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
+    assert JointRotations.of(ball) is None

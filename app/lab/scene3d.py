@@ -148,6 +148,76 @@ def wxyz(R: np.ndarray) -> np.ndarray:
     return np.array((w, x, y, z))
 
 
+class JointRotations:
+    """The joint frames' rotations (w, x, y, z) of a chain of one-dof joints, all at once from
+    q: a revolute joint's frame turns by its angle about a fixed axis after its placement,
+    quaternion p ⊗ (cos(θ/2), a sin(θ/2)); a prismatic joint's keeps its placement's. A handful
+    of numpy operations for the whole arm instead of Pinocchio's frames joint by joint (the
+    arm's update was 176 µs of CPU a frame for a UR5, the frame's largest part after the plots;
+    static/docs/cluster.md). ``of(model)`` checks the rule against Pinocchio at random
+    configurations and gives None for a model it does not fit (then the view asks Pinocchio)."""
+
+    def __init__(self, model: pin.Model) -> None:
+        n = model.njoints - 1
+        self.idx = np.array([model.joints[i].idx_q for i in range(1, n + 1)])
+        self.turns = np.array(["P" not in model.joints[i].shortname() for i in range(1, n + 1)])
+        data = model.createData()
+        q = pin.neutral(model)
+        pin.forwardKinematics(model, data, q)
+        place = [data.liMi[i].rotation.copy() for i in range(1, n + 1)]
+        axes = np.zeros((n, 3))
+        for k in range(n):
+            if self.turns[k]:
+                q1 = q.copy()
+                q1[self.idx[k]] += 1.0  # one radian: the axis is the log of the turn
+                pin.forwardKinematics(model, data, q1)
+                axes[k] = pin.log3(place[k].T @ data.liMi[k + 1].rotation)
+        pw = np.array([wxyz(R)[0] for R in place])
+        pv = np.array([wxyz(R)[1:] for R in place])
+        self.pw, self.pv = pw, pv
+        self.pa = np.einsum("ij,ij->i", pv, axes)  # p_v · a
+        self.B = pw[:, None] * axes + np.cross(pv, axes)  # p_w a + p_v × a
+
+    @classmethod
+    def of(cls, model: pin.Model) -> JointRotations | None:
+        joints = [model.joints[i] for i in range(1, model.njoints)]
+        if not joints or any(j.nq != 1 or j.nv != 1 for j in joints):
+            return None
+        rot = cls(model)
+        data = model.createData()
+        rng = np.random.default_rng(0)
+        for _ in range(8):
+            q = pin.randomConfiguration(
+                model, -np.pi * np.ones(model.nq), np.pi * np.ones(model.nq)
+            )
+            q = np.clip(q + rng.normal(0.0, 0.1, model.nq), -4.0, 4.0)
+            pin.forwardKinematics(model, data, q)
+            for i, got in enumerate(rot(q), start=1):
+                want = data.liMi[i].rotation
+                if not np.allclose(quat_matrix(np.array(got)), want, atol=1e-9):
+                    return None
+        return rot
+
+    def __call__(self, q: np.ndarray) -> list[tuple[float, float, float, float]]:
+        h = np.where(self.turns, 0.5 * np.asarray(q)[self.idx], 0.0)
+        c, s = np.cos(h), np.sin(h)
+        w = self.pw * c - self.pa * s
+        v = self.B * s[:, None] + self.pv * c[:, None]
+        return [(a, b, cc, d) for a, (b, cc, d) in zip(w.tolist(), v.tolist(), strict=True)]
+
+
+def quat_matrix(wxyz_: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = wxyz_
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
 class ArmView:
     """One drawn arm under ``root`` in a viser scene; ``update(q)`` moves it."""
 
@@ -188,6 +258,8 @@ class ArmView:
             self.ee_path, show_axes=False, position=ee.translation, wxyz=wxyz(ee.rotation)
         )
         self.q: np.ndarray | None = None
+        self._rot = JointRotations.of(geom.model)
+        self._slides = [i for i in range(1, geom.model.njoints) if geom.prismatic[i]]
 
     def update(self, q: np.ndarray) -> None:
         """Set the joint frames for configuration q (only the moving joints' rotations; nothing
@@ -195,8 +267,17 @@ class ArmView:
         if self.q is not None and np.array_equal(self.q, q):
             return
         m, d = self.geom.model, self.data
-        pin.forwardKinematics(m, d, q)
+        pin.forwardKinematics(m, d, q)  # (the end effector's position reads it)
         queue = self._queue
+        rot = self._rot
+        if rot is not None:  # every joint's rotation at once, from q
+            paths = self.paths
+            for i, wxyz_i in enumerate(rot(q), start=1):
+                queue(SetOrientationMessage(paths[i], wxyz_i))
+            for i in self._slides:
+                self.frames[i].position = d.liMi[i].translation
+            self.q = np.array(q, dtype=float)
+            return
         for i in range(1, m.njoints):
             M = d.liMi[i]
             x, y, z, w = pin.Quaternion(M.rotation).coeffs()
