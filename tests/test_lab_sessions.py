@@ -570,9 +570,10 @@ def test_a_tab_that_has_taken_its_frames_is_not_backlogged(lab):
 
 def test_the_plots_slow_down_with_the_display_when_the_process_lowers_its_rate(lab):
     """A busy lab process lowers every tab's display rate together (app.lab.pace); the plots,
-    the largest part of a frame, fall with it: at half the display rate, half the plots."""
+    the largest part of a frame, and the status line fall with it: at half the display rate,
+    half the plots."""
     from app.lab.pace import DisplayGovernor
-    from app.lab.tabs import PLOT_HZ
+    from app.lab.tabs import PLOT_HZ, STATUS_HZ
 
     server, pool = lab
     n = server.opened
@@ -584,14 +585,17 @@ def test_the_plots_slow_down_with_the_display_when_the_process_lowers_its_rate(l
     s.pace = DisplayGovernor(20.0)  # this tab's own: the process's would change it meanwhile
     s.pace.hz = 5.0  # a quarter of the rate: frames at 5 Hz, plots at PLOT_HZ / 4
     time.sleep(0.6)  # (the next frame comes at the new rate)
+    shown = []
+    status = view._status
+    view._status = lambda s_: (shown.append(1), status(s_))[1]  # type: ignore[method-assign]
     p0, f0, t0 = view.plot_updates, s.frames, time.perf_counter()
     time.sleep(4.0)
     wall = time.perf_counter() - t0
     plots, frames = (view.plot_updates - p0) / wall, (s.frames - f0) / wall
-    assert frames <= 5.0 * 1.1 and plots > 0.0, (frames, plots)
-    assert plots <= PLOT_HZ / 4 * 1.3 + 0.25, (
-        f"plots at {plots:.2f}/s with frames at {frames:.2f}/s"
-    )
+    lines = len(shown) / wall
+    assert frames <= 5.0 * 1.1 and plots > 0.0 and lines > 0.0, (frames, plots, lines)
+    assert plots <= PLOT_HZ / 4 * 1.3 + 0.25, f"plots {plots:.2f}/s, frames {frames:.2f}/s"
+    assert lines <= STATUS_HZ / 4 * 1.3 + 0.25, f"status {lines:.2f}/s, frames {frames:.2f}/s"
     tab.close_threadsafe()
 
 

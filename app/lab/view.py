@@ -253,13 +253,14 @@ class LabView(LabTabs):
                 self.payload.set(which, pay[which]["mass"], tuple(pay[which]["com"]))
             st = s.status
             fresh = st != self._status_shown or force
-            if fresh or now - self._last_status >= 1.0 / STATUS_HZ:
+            # the status's and the plots' rates fall with the display's when a busy process
+            # lowers it (the plots' updates were half of what frames cost a saturated worker:
+            # static/docs/cluster.md)
+            slower = max(1.0, s.display_hz * s.frame_period())
+            if fresh or now - self._last_status >= slower / STATUS_HZ:
                 self._last_status = now
                 self._status_shown = st
                 self._status(s)
-            # the plots' rate falls with the display's when a busy process lowers it (their
-            # updates are half of what frames cost a saturated worker: static/docs/cluster.md)
-            slower = max(1.0, s.display_hz * s.frame_period())
             if fresh or now - self._last_plot >= slower / PLOT_HZ:
                 self._last_plot = now
                 self._plots(s)
