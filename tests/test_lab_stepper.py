@@ -4,7 +4,9 @@ stays in that tab, and a closed tab leaves the others running."""
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Callable
 
 from app.lab.pace import BEHIND_S, DisplayGovernor
 from app.lab.presets import default_scenario_dict
@@ -17,6 +19,23 @@ def _session(speed: str, duration: float = 60.0) -> LabSession:
     sc = default_scenario_dict("planar2")
     sc["duration"] = duration
     return LabSession({"scenario": sc, "speed": speed}, start=False)
+
+
+def _slowed(s: LabSession, extra: float) -> Callable[[float, float], bool]:
+    """``s._run_to`` with each control step ``extra`` seconds longer: the session's own loop
+    takes one step at a time (a target half a period ahead), after a sleep. The sleep and its
+    step are one slowed step: the step is taken even when the sleep ran past the pass's end
+    (with the pass's limit a late wake-up under load lost the step, and the tab its pace)."""
+    run_to = s._run_to
+
+    def slowed(target: float, limit: float) -> bool:
+        while s.sim.t < target - 1e-9 and time.perf_counter() < limit:
+            time.sleep(extra)
+            if run_to(min(target, s.sim.t + 0.5 * s.sim.control_dt), math.inf):
+                return True
+        return False
+
+    return slowed
 
 
 def test_tabs_on_one_thread_keep_their_pace_beside_a_tab_at_max_speed():
@@ -99,13 +118,7 @@ def test_a_tab_at_max_speed_gets_only_what_the_tabs_with_a_pace_leave():
     stepper = Stepper()
     fast, a = _session("max"), _session("¼×")
     try:
-        step = a.sim.step  # (the control step itself: the session's lean loop calls it)
-
-        def heavy() -> bool:
-            time.sleep(0.0026)
-            return step()
-
-        a.sim.step = heavy  # type: ignore[method-assign]
+        a._run_to = _slowed(a, 0.0026)  # type: ignore[method-assign]
         for s in (fast, a):
             s.start(stepper)
         wait_until(lambda: a.sim.t > 0.0 and fast.sim.t > 0.0, 10, "both tabs' first steps")
@@ -215,13 +228,8 @@ def test_tabs_that_keep_their_pace_keep_the_display_rate_and_a_slow_one_lowers_i
                 f"the CPU for {TABS} tabs): (slowest pace, largest lag each half second): {seen}"
             )
         slow = tabs[0]
-        step = slow.sim.step  # (the control step itself: the session's lean loop calls it)
-
-        def sluggish() -> bool:  # a control period (1 ms of sim, 4 ms of real time at ¼×) in 8 ms
-            time.sleep(0.008)
-            return step()
-
-        slow.sim.step = sluggish  # type: ignore[method-assign]
+        # a control period (1 ms of sim, 4 ms of real time at ¼×) in 8 ms
+        slow._run_to = _slowed(slow, 0.008)  # type: ignore[method-assign]
         time.sleep(1.2)
         lags = pace_lags(tabs)
         gov.decide(lags, idle_cores=1.0)
