@@ -605,7 +605,7 @@ def test_the_arm_s_joint_rotations_at_once_are_pinocchio_s():
     configurations, and a model whose joints are not all one-dof is left to Pinocchio."""
     import pinocchio as pin
 
-    from app.lab.scene3d import JointRotations, arm_geometry, quat_matrix
+    from app.lab.scene3d import JointRotations, arm_geometry
     from scenes.robots import robot_names
 
     rng = np.random.default_rng(11)
@@ -620,7 +620,7 @@ def test_the_arm_s_joint_rotations_at_once_are_pinocchio_s():
             for i, wxyz in enumerate(rot(q), start=1):
                 assert abs(np.linalg.norm(wxyz) - 1.0) < 1e-12
                 np.testing.assert_allclose(
-                    quat_matrix(np.array(wxyz)), data.liMi[i].rotation, atol=1e-12, err_msg=name
+                    pin.Quaternion(*wxyz).matrix(), data.liMi[i].rotation, atol=1e-12, err_msg=name
                 )
     ball = pin.Model()
     ball.addJoint(0, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")

@@ -172,8 +172,8 @@ class JointRotations:
                 q1[self.idx[k]] += 1.0  # one radian: the axis is the log of the turn
                 pin.forwardKinematics(model, data, q1)
                 axes[k] = pin.log3(place[k].T @ data.liMi[k + 1].rotation)
-        pw = np.array([wxyz(R)[0] for R in place])
-        pv = np.array([wxyz(R)[1:] for R in place])
+        p = np.array([wxyz(R) for R in place])
+        pw, pv = p[:, 0], p[:, 1:]
         self.pw, self.pv = pw, pv
         self.pa = np.einsum("ij,ij->i", pv, axes)  # p_v · a
         self.B = pw[:, None] * axes + np.cross(pv, axes)  # p_w a + p_v × a
@@ -194,7 +194,7 @@ class JointRotations:
             pin.forwardKinematics(model, data, q)
             for i, got in enumerate(rot(q), start=1):
                 want = data.liMi[i].rotation
-                if not np.allclose(quat_matrix(np.array(got)), want, atol=1e-9):
+                if not np.allclose(pin.Quaternion(*got).matrix(), want, atol=1e-9):
                     return None
         return rot
 
@@ -204,18 +204,6 @@ class JointRotations:
         w = self.pw * c - self.pa * s
         v = self.B * s[:, None] + self.pv * c[:, None]
         return [(a, b, cc, d) for a, (b, cc, d) in zip(w.tolist(), v.tolist(), strict=True)]
-
-
-def quat_matrix(wxyz_: np.ndarray) -> np.ndarray:
-    """The rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = wxyz_
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 class ArmView:
