@@ -199,33 +199,43 @@ def test_tabs_that_keep_their_pace_keep_the_display_rate_and_a_slow_one_lowers_i
         # a tab counts once it has run 1.5 s
         wait_until(lambda: len(pace_lags(tabs)) == TABS, 10, "every tab counted")
         # tries of 4 s. A try counts only if every tab really kept its pace through it, as this
-        # test measures it (sim time against the wall clock, at least 0.99): on a loaded 2-core
-        # machine the process can lack the CPU for its tabs for many seconds (a clean-clone run
-        # beside a Chromium test: six tabs 0.26-0.31 s behind for 12 s; the process got 0.29
-        # of a core here with six CPU hogs beside it, six tabs needed 0.43), and then the tabs
-        # are behind and reading them so is right. In a try that counts, a reading that calls
-        # them behind, or a governor that lowers the rate, fails.
+        # test measures it (sim time against the wall clock: at least 0.99 over the try, and at
+        # each half second never behind the try's start by more than BEHIND_S less a frame): on
+        # a loaded 2-core machine the process can lack the CPU for its tabs for many seconds (a
+        # clean-clone run beside a Chromium test: six tabs 0.26-0.31 s behind for 12 s; the
+        # process got 0.29 of a core here with six CPU hogs beside it, six tabs needed 0.43), or
+        # for a moment (another clean-clone run: 0.14 s behind in the try's first second, caught
+        # up by its end), and then the tabs are behind and reading them so is right. In a try
+        # that counts, a reading that calls them behind, or a governor that lowers it, fails.
         seen = []
         for _ in range(6):
             gov = DisplayGovernor(30.0)
-            lags_seen = []
+            lags_seen, own = [], []
             w0, t0 = time.perf_counter(), [s.sim.t for s in tabs]
             for _ in range(8):
                 time.sleep(0.5)
                 lags = pace_lags(tabs)
+                now = time.perf_counter()
+                own.append(
+                    max(
+                        (0.25 * (now - w0) - (s.sim.t - a)) / 0.25
+                        for s, a in zip(tabs, t0, strict=True)
+                    )
+                )
                 assert len(lags) == TABS
                 gov.decide(lags, idle_cores=1.0)
                 lags_seen.append(round(max(lags), 3))
             wall = time.perf_counter() - w0
             pace = min((s.sim.t - a) / (0.25 * wall) for s, a in zip(tabs, t0, strict=True))
-            seen.append((round(pace, 3), lags_seen))
-            if pace >= 0.99:
+            seen.append((round(pace, 3), round(max(own), 3), lags_seen))
+            if pace >= 0.99 and max(own) <= BEHIND_S - 1.0 / 30.0:
                 assert max(lags_seen) <= BEHIND_S and gov.hz == 30.0, seen
                 break
         else:
             raise AssertionError(
                 f"in none of six tries of 4 s did the tabs keep their pace (the process lacked "
-                f"the CPU for {TABS} tabs): (slowest pace, largest lag each half second): {seen}"
+                f"the CPU for {TABS} tabs): (slowest pace, most behind as measured here, "
+                f"largest lag read each half second): {seen}"
             )
         slow = tabs[0]
         # a control period (1 ms of sim, 4 ms of real time at ¼×) in 8 ms
