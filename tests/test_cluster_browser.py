@@ -32,8 +32,17 @@ def test_the_lab_through_the_front_survives_its_worker(tmp_path):
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
             pg = browser.new_page(viewport={"width": 1440, "height": 900})
+            hide = """h => {
+                Object.defineProperty(document, 'hidden', {value: h, configurable: true});
+                document.dispatchEvent(new Event('visibilitychange')); }"""
             pg.goto(f"{front.url}/lab/?lab={encode_state({'scenario': sc})}")
+            # hidden at once, before the worker has the tab's session (the report's first
+            # answer is "not found"): the page asks again until the run is held
+            pg.evaluate(hide, True)
             pg.wait_for_selector("canvas", timeout=60_000)
+            pg.get_by_text("· paused").first.wait_for(timeout=60_000)
+            pg.evaluate(hide, False)
+            pg.get_by_text("· running").first.wait_for(timeout=20_000)
             pg.get_by_text("real-time factor").first.wait_for(timeout=60_000)
             # the seat script: a seat in the address, viser's websocket pointed at the relay
             url = pg.url
@@ -44,9 +53,6 @@ def test_the_lab_through_the_front_survives_its_worker(tmp_path):
             assert worker in ("w0", "w1")
 
             # hidden → the run is held; shown → it goes on
-            hide = """h => {
-                Object.defineProperty(document, 'hidden', {value: h, configurable: true});
-                document.dispatchEvent(new Event('visibilitychange')); }"""
             pg.evaluate(hide, True)
             pg.get_by_text("· paused").first.wait_for(timeout=20_000)
             pg.evaluate(hide, False)

@@ -6,7 +6,9 @@
   small script in front of it: it gives the tab a *seat* (kept in the page address, so a reload
   keeps it), points viser's websocket at this same address (``/lab/?seat=…&lab=CODE``) and
   reports when the tab is hidden or shown (``POST /lab/visibility``: a hidden tab's run is held
-  and costs no CPU);
+  and costs no CPU; a report the worker cannot place yet, ``{"found": false}`` while the tab's
+  session is being built, is sent again each second while the page stays so, up to
+  ``REPORT_TRIES`` times);
 * ``WS /lab/`` — the relay: the pool places the seat on a worker, the relay opens the
   worker's viser websocket (with the browser's Host, so share links point at the front) and
   copies frames both ways. Only viser's own messages go to the worker: binary msgpack maps of
@@ -64,8 +66,11 @@ WORKER_CLOSED_REASON = (
     "reconnecting with your last configuration"
 )
 
+REPORT_TRIES = 60  # a visibility report is sent again each second at most so many times
+
 PAGE_SCRIPT = """<script>
 (function () {
+  var REPORT_TRIES = @TRIES@;
   var loc = window.location, page = new URLSearchParams(loc.search);
   var ws = page.get("websocket") || "";
   var inner = new URLSearchParams(ws.indexOf("?") >= 0 ? ws.slice(ws.indexOf("?") + 1) : "");
@@ -86,14 +91,28 @@ PAGE_SCRIPT = """<script>
   var out = new URLSearchParams(q);
   out.set("websocket", (loc.protocol === "https:" ? "wss://" : "ws://") + loc.host + dir + "?" + q);
   history.replaceState(null, "", dir + "?" + out);
-  function report() {
-    var body = JSON.stringify({ seat: seat, hidden: document.hidden });
-    if (navigator.sendBeacon) navigator.sendBeacon(dir + "visibility", body);
-    else fetch(dir + "visibility", { method: "POST", body: body, keepalive: true });
+  // hidden or shown: the worker holds or resumes the run. Until the tab's session exists (its
+  // worker may take seconds to build it) the answer is {"found": false}: asked again each
+  // second while the page stays as it was, so a tab hidden early is held all the same
+  function report(tries) {
+    var hidden = document.hidden;
+    var body = JSON.stringify({ seat: seat, hidden: hidden });
+    if (!window.fetch) {
+      if (navigator.sendBeacon) navigator.sendBeacon(dir + "visibility", body);
+      return;
+    }
+    fetch(dir + "visibility", { method: "POST", body: body, keepalive: true })
+      .then(function (r) { return r.json(); })
+      .then(function (d) {
+        if (d && d.found === false && tries < REPORT_TRIES && document.hidden === hidden)
+          setTimeout(function () { if (document.hidden === hidden) report(tries + 1); }, 1000);
+      })
+      .catch(function () {});
   }
-  document.addEventListener("visibilitychange", report);
+  document.addEventListener("visibilitychange", function () { report(0); });
+  if (document.hidden) report(0);  // opened in a background tab
 })();
-</script>"""
+</script>""".replace("@TRIES@", str(REPORT_TRIES))
 
 
 FULL_RETRY = 30  # s: a full lab's page tries again this often
