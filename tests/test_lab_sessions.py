@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import gc
 import io
+import json
+import subprocess
+import sys
 import time
 import urllib.parse
 import weakref
@@ -354,6 +357,26 @@ def test_a_closed_tab_frees_its_session(lab):
     after = rss_mb()
     print(f"\nRSS: before {base:.1f} MB, 3 tabs open {peak:.1f} MB, after closing {after:.1f} MB")
     assert after - base < 0.5 * max(peak - base, 1.0) + 15.0
+
+
+def test_a_full_collection_walks_only_what_came_after_the_lab_started():
+    """A full collection of the cyclic GC holds the GIL, so every tab of the process waits for
+    it: the lab freezes what is alive when it starts (app.lab.server.freeze_what_is_alive;
+    measured: 58–103 ms a full collection with 4–12 UR5 tabs, 2–29 ms frozen), and unfreezes
+    when it stops. What the tabs make is still collected: the test above frees a closed tab."""
+    code = (
+        "import gc, json; from app.lab.server import LabServer\n"
+        "s = LabServer('127.0.0.1', 0)\n"
+        "a = [gc.get_freeze_count(), len(gc.get_objects())]\n"
+        "s.stop(); print(json.dumps(a + [gc.get_freeze_count()]))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    frozen, walked, after_stop = json.loads(out.stdout.strip().splitlines()[-1])
+    assert frozen > 50_000, frozen  # the modules, viser's server (about 129 000 here)
+    assert walked < 0.1 * frozen, (walked, frozen)
+    assert after_stop == 0
 
 
 def test_live_rate_and_duration_edits_keep_the_run_going():

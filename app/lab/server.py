@@ -71,6 +71,22 @@ def large_blocks_from_mmap() -> None:
         pass
 
 
+def freeze_what_is_alive() -> None:
+    """Leave the objects alive now (the modules, viser's server, the caches built so far) out
+    of the cyclic collector's full collections: collected once, then frozen (``gc.freeze``).
+
+    A full collection holds the GIL, so every tab of the process stops for it: physics,
+    frames and edits. Measured in a lab process on this machine (2026-12-18): about 129 000
+    objects are tracked before the first tab; a full collection took 61–69 ms with 4 UR5 tabs
+    and 58–103 ms with 12 (the one that came by itself in 40 s: 85 and 104 ms); with these
+    frozen, 2–3 and 6–29 ms (by itself: 14 ms with 12 tabs). The collection at each closed
+    tab (:func:`release_memory`) gets as cheap. What a tab creates later is collected as
+    before; :meth:`LabServer.stop` unfreezes.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 class LabServer:
     """A running lab: ``url``, ``views`` (client id → LabView), ``stop()``."""
 
@@ -97,6 +113,7 @@ class LabServer:
         self.stepper = Stepper()  # one thread steps every tab (app.lab.stepper says why)
         self.viser.on_client_connect(self._connect)
         self.viser.on_client_disconnect(self._disconnect)
+        freeze_what_is_alive()  # full collections stop every tab: they skip what lives on
 
     def _request(self, client: Any) -> tuple[str, str]:
         """(path, host) of the tab's websocket request: the path carries ?lab=CODE, the Host
@@ -209,6 +226,7 @@ class LabServer:
             view.session.close()
         self.views.clear()
         self.viser.stop()
+        gc.unfreeze()  # what was frozen may be collected again (e.g. a test's other objects)
 
 
 def serve(host: str = "127.0.0.1", port: int = 8000, workers: int | None = None) -> int:
