@@ -75,3 +75,44 @@ def test_the_lean_data_update_queues_what_the_setter_queues(server):
         np.testing.assert_array_equal(a, b)
     for a, b in zip(h.data, lean.updates["data"], strict=True):  # the handle holds it too
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_chart_gets_its_props_once_more_after_it_settles(server):
+    """viser's page makes a chart before its panel has a width and uPlot lays out the x axis's
+    ticks then, and again only when the x scale changes: in the first 10 s of a long run (the
+    time axis fixed at [0, 10] s) the plots showed no time ticks nor vertical grid (browser
+    shots). The first update SETTLE_S after a chart was made sends its props again, once."""
+    from app.lab.plots import SETTLE_S
+
+    plots = RollingPlots(server.gui, server.gui.add_folder("settle"))
+    now = [100.0]
+    plots.clock = lambda: now[0]
+    x = np.linspace(0.0, 1.0, 40)
+
+    def update() -> list[set[str]]:
+        h = plots.handles.get("error")
+        if h is None:
+            plots.update(
+                "error", x, [Series("‖e‖", np.sin(x), "#0072B2")], unit="rad", x_range=(0.0, 10.0)
+            )
+            return []
+        queue = h._impl.gui_api._websock_interface
+        sent: list = []
+        real = queue.queue_message
+        queue.queue_message = lambda m: (sent.append(m), real(m))[1]
+        try:
+            plots.update(
+                "error", x, [Series("‖e‖", np.sin(x), "#0072B2")], unit="rad", x_range=(0.0, 10.0)
+            )
+        finally:
+            queue.queue_message = real
+        return [set(m.updates) for m in sent]
+
+    update()  # made
+    now[0] += 0.5 * SETTLE_S
+    assert update() == [{"data"}]  # not yet: only the data
+    now[0] += SETTLE_S
+    keys = set().union(*update())
+    assert {"scales", "axes", "data"} <= keys  # the props again
+    now[0] += SETTLE_S
+    assert update() == [{"data"}]  # once

@@ -18,6 +18,7 @@ Colours: the Okabe–Ito palette, safe for the common colour-vision deficiencies
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -49,6 +50,7 @@ LIMIT_COLOR = "#555555"
 FONT = "15px sans-serif"
 LABEL_FONT = "bold 15px sans-serif"
 B_DASH = (7, 4)  # the compared law's curves
+SETTLE_S = 1.0  # s after a chart is made, its props are sent once more (RollingPlots._settles)
 REL_FLOOR = 1e-9  # of the largest |value| the run has shown on an axis: below it, 0
 ABS_FLOOR = 1e-12
 
@@ -416,6 +418,10 @@ class RollingPlots:
         self.peaks: dict[str, float] = {}  # largest |value| of this run per axis (the floor)
         self.updates = 0
         self.created = 0  # uPlot elements made (a re-range changes props, it makes none)
+        # key → when its chart was made, until its props were sent again SETTLE_S later (see
+        # _show: the x axis's ticks are laid out for the width the chart had then)
+        self.unsettled: dict[str, float] = {}
+        self.clock: Callable[[], float] = time.monotonic
 
     # ------------------------------------------------------------------ axes
     def _axis(self, label: str, **extra: Any) -> dict[str, Any]:
@@ -540,7 +546,8 @@ class RollingPlots:
                     padding=(14, 18, 0, 4),  # room for the top tick's label
                 )
             self.created += 1
-        elif self.config.get(p.key) != config:
+            self.unsettled[p.key] = self.clock()
+        elif self.config.get(p.key) != config or self._settles(p.key):
             # in place: the element stays, the chart is redrawn with the new props
             h.title = p.title
             h.series = series_cfg
@@ -552,6 +559,18 @@ class RollingPlots:
             send_data(h, data)
         self.config[p.key] = config
         self.updates += 1
+
+    def _settles(self, key: str) -> bool:
+        """True once, at the first update SETTLE_S after the chart was made: its props are
+        sent again. viser's page makes a chart before its panel has a width, and uPlot lays
+        out the x axis's ticks then and again only when the x scale changes: with the time
+        axis fixed at [0, 10] s for the first 10 s of a long run, the plots had no time ticks
+        nor vertical grid until the window first moved (seen in the browser tests' shots)."""
+        born = self.unsettled.get(key)
+        if born is None or self.clock() - born < SETTLE_S:
+            return False
+        del self.unsettled[key]
+        return True
 
     def _sticky(self, key: str, yr: tuple[float, float]) -> tuple[float, float]:
         """Keep the shown range while the data fits in it and fills more than 30 % of it (a new
