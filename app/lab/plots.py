@@ -562,10 +562,11 @@ class RollingPlots:
 
     def _settles(self, key: str) -> bool:
         """True once, at the first update SETTLE_S after the chart was made: its props are
-        sent again. viser's page makes a chart before its panel has a width, and uPlot lays
-        out the x axis's ticks then and again only when the x scale changes: with the time
-        axis fixed at [0, 10] s for the first 10 s of a long run, the plots had no time ticks
-        nor vertical grid until the window first moved (seen in the browser tests' shots)."""
+        sent again (viser's page makes the chart anew). With the time axis fixed at [0, 10] s
+        for the first 10 s of a long run, the plots had no time ticks nor vertical grid until
+        the window first moved (seen in the browser tests' shots); a chart made again a second
+        later has them. (Likely: the chart is made before its panel has its width, and uPlot
+        lays the x ticks out again only when the x scale changes.)"""
         born = self.unsettled.get(key)
         if born is None or self.clock() - born < SETTLE_S:
             return False
