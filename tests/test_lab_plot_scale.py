@@ -77,14 +77,15 @@ def test_the_lean_data_update_queues_what_the_setter_queues(server):
         np.testing.assert_array_equal(a, b)
 
 
-def test_a_chart_gets_its_props_once_more_after_it_settles(server):
-    """viser's page makes a chart before its panel has a width and uPlot lays out the x axis's
-    ticks then, and again only when the x scale changes: in the first 10 s of a long run (the
-    time axis fixed at [0, 10] s) the plots showed no time ticks nor vertical grid (browser
-    shots). The first update SETTLE_S after a chart was made sends its props again, once."""
-    from app.lab.plots import SETTLE_S
+def test_a_chart_whose_props_stay_gets_them_again_every_refresh(server):
+    """viser's page draws a chart's time ticks for the width its panel had when the chart was
+    made, and again only when the x scale changes: in the first 10 s of a long run (the time
+    axis fixed at [0, 10] s) a chart made as the tab opened, or one in the folded "More plots"
+    panel opened later, showed no time ticks nor vertical grid (browser shots). Props that
+    stay are sent again every REFRESH_S; between, only the data."""
+    from app.lab.plots import REFRESH_S
 
-    plots = RollingPlots(server.gui, server.gui.add_folder("settle"))
+    plots = RollingPlots(server.gui, server.gui.add_folder("refresh"))
     now = [100.0]
     plots.clock = lambda: now[0]
     x = np.linspace(0.0, 1.0, 40)
@@ -109,10 +110,9 @@ def test_a_chart_gets_its_props_once_more_after_it_settles(server):
         return [set(m.updates) for m in sent]
 
     update()  # made
-    now[0] += 0.5 * SETTLE_S
-    assert update() == [{"data"}]  # not yet: only the data
-    now[0] += SETTLE_S
-    keys = set().union(*update())
-    assert {"scales", "axes", "data"} <= keys  # the props again
-    now[0] += SETTLE_S
-    assert update() == [{"data"}]  # once
+    for _ in range(3):
+        now[0] += 0.5 * REFRESH_S
+        assert update() == [{"data"}]  # not yet: only the data
+        now[0] += 0.6 * REFRESH_S
+        keys = set().union(*update())
+        assert {"scales", "axes", "data"} <= keys  # the props again

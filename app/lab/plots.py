@@ -50,7 +50,7 @@ LIMIT_COLOR = "#555555"
 FONT = "15px sans-serif"
 LABEL_FONT = "bold 15px sans-serif"
 B_DASH = (7, 4)  # the compared law's curves
-SETTLE_S = 1.0  # s after a chart is made, its props are sent once more (RollingPlots._settles)
+REFRESH_S = 1.0  # s: a chart whose props have not changed gets them again (RollingPlots._stale)
 REL_FLOOR = 1e-9  # of the largest |value| the run has shown on an axis: below it, 0
 ABS_FLOOR = 1e-12
 
@@ -418,9 +418,9 @@ class RollingPlots:
         self.peaks: dict[str, float] = {}  # largest |value| of this run per axis (the floor)
         self.updates = 0
         self.created = 0  # uPlot elements made (a re-range changes props, it makes none)
-        # key → when its chart was made, until its props were sent again SETTLE_S later (see
-        # _show: the x axis's ticks are laid out for the width the chart had then)
-        self.unsettled: dict[str, float] = {}
+        # key → when its chart's props were last sent (see _stale: its x axis's ticks are laid
+        # out for the width the chart had then)
+        self.props_sent: dict[str, float] = {}
         self.clock: Callable[[], float] = time.monotonic
 
     # ------------------------------------------------------------------ axes
@@ -546,9 +546,10 @@ class RollingPlots:
                     padding=(14, 18, 0, 4),  # room for the top tick's label
                 )
             self.created += 1
-            self.unsettled[p.key] = self.clock()
-        elif self.config.get(p.key) != config or self._settles(p.key):
+            self.props_sent[p.key] = self.clock()
+        elif self.config.get(p.key) != config or self._stale(p.key):
             # in place: the element stays, the chart is redrawn with the new props
+            self.props_sent[p.key] = self.clock()
             h.title = p.title
             h.series = series_cfg
             h.scales = scales
@@ -560,18 +561,17 @@ class RollingPlots:
         self.config[p.key] = config
         self.updates += 1
 
-    def _settles(self, key: str) -> bool:
-        """True once, at the first update SETTLE_S after the chart was made: its props are
-        sent again (viser's page makes the chart anew). With the time axis fixed at [0, 10] s
-        for the first 10 s of a long run, the plots had no time ticks nor vertical grid until
-        the window first moved (seen in the browser tests' shots); a chart made again a second
-        later has them. (Likely: the chart is made before its panel has its width, and uPlot
-        lays the x ticks out again only when the x scale changes.)"""
-        born = self.unsettled.get(key)
-        if born is None or self.clock() - born < SETTLE_S:
-            return False
-        del self.unsettled[key]
-        return True
+    def _stale(self, key: str) -> bool:
+        """The chart's props were last sent REFRESH_S ago or more: they are sent again (viser's
+        page makes the chart anew; 0.5 ms of the server's CPU against 0.1 ms for the data
+        alone, measured). viser's page draws a chart's time ticks and vertical grid for the
+        width its panel had when the chart was made, and again only when the x scale changes
+        (seen in browser shots: a chart made as its tab opened, and one in the folded "More
+        plots" panel opened later, had none while the time axis stayed at [0, 10] s, the first
+        10 s of a long run). Past them the axis moves every second anyway, so a chart is made
+        about once a second either way."""
+        sent = self.props_sent.get(key)
+        return sent is not None and self.clock() - sent >= REFRESH_S
 
     def _sticky(self, key: str, yr: tuple[float, float]) -> tuple[float, float]:
         """Keep the shown range while the data fits in it and fills more than 30 % of it (a new
