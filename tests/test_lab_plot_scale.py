@@ -4,6 +4,10 @@ labelled 0, 0, 0, 0 (seen in a screenshot of a settled planar2 run)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from contextlib import contextmanager
+from typing import Any
+
 import numpy as np
 import pytest
 import viser
@@ -48,6 +52,19 @@ def test_the_plot_shows_scaled_values_and_says_so(server, peak):
     np.testing.assert_allclose(np.asarray(plots.handles["error"].data[1]), 0.5 * v * 10.0**-k)
 
 
+@contextmanager
+def queued(h: Any) -> Any:
+    """The messages a uPlot handle's GUI queues meanwhile (they are still sent)."""
+    queue = h._impl.gui_api._websock_interface
+    sent: list = []
+    real: Callable[[Any], Any] = queue.queue_message
+    queue.queue_message = lambda m: (sent.append(m), real(m))[1]
+    try:
+        yield sent
+    finally:
+        queue.queue_message = real
+
+
 def test_the_lean_data_update_queues_what_the_setter_queues(server):
     """RollingPlots sends a plot's new window through send_data, not the handle's setter (viser
     1.1.1 internals: the handle's props, its uuid and the GUI's message queue). The message and
@@ -56,16 +73,10 @@ def test_the_lean_data_update_queues_what_the_setter_queues(server):
     x = np.linspace(0.0, 1.0, 40)
     plots.update("error", x, [Series("‖e‖", np.sin(x), "#0072B2")], unit="rad")
     h = plots.handles["error"]
-    queue = h._impl.gui_api._websock_interface
-    sent: list = []
-    real = queue.queue_message
-    queue.queue_message = lambda m: (sent.append(m), real(m))[1]
-    try:
+    with queued(h) as sent:
         data = (x.copy(), np.cos(x))
         h.data = data  # the stock setter
         plots.update("error", x, [Series("‖e‖", np.cos(x), "#0072B2")], unit="rad")
-    finally:
-        queue.queue_message = real
     assert len(sent) == 2, "one message each (the second update changed only the data)"
     stock, lean = sent
     assert type(stock) is type(lean) and stock.uuid == lean.uuid == h._impl.uuid
@@ -97,16 +108,10 @@ def test_a_chart_whose_props_stay_gets_them_again_every_refresh(server):
                 "error", x, [Series("‖e‖", np.sin(x), "#0072B2")], unit="rad", x_range=(0.0, 10.0)
             )
             return []
-        queue = h._impl.gui_api._websock_interface
-        sent: list = []
-        real = queue.queue_message
-        queue.queue_message = lambda m: (sent.append(m), real(m))[1]
-        try:
+        with queued(h) as sent:
             plots.update(
                 "error", x, [Series("‖e‖", np.sin(x), "#0072B2")], unit="rad", x_range=(0.0, 10.0)
             )
-        finally:
-            queue.queue_message = real
         return [set(m.updates) for m in sent]
 
     update()  # made

@@ -469,6 +469,7 @@ class RollingPlots:
         for key in [k for k in self.handles if k not in keys]:
             self.handles.pop(key).remove()
             self.config.pop(key, None)
+            self.props_sent.pop(key, None)
         for p in plots:
             self._show(p)
 
@@ -477,6 +478,7 @@ class RollingPlots:
             if p.key in self.handles:
                 self.handles.pop(p.key).remove()
                 self.config.pop(p.key, None)
+                self.props_sent.pop(p.key, None)
             return
         x = p.x.astype(np.float64)
         columns = [s.values.astype(np.float64) for s in p.series]
