@@ -37,10 +37,12 @@ def test_the_lab_through_the_front_survives_its_worker(tmp_path):
                 document.dispatchEvent(new Event('visibilitychange')); }"""
             pg.goto(f"{front.url}/lab/?lab={encode_state({'scenario': sc})}")
             # hidden at once, before the worker has the tab's session (the report's first
-            # answer is "not found"): the page asks again until the run is held
+            # answer is "not found"): the page asks again until the run is held. The wait
+            # covers the tab's whole build as well (before: 60 s for the first status line,
+            # then 20 s for the pause; a clean-clone run on a slow stretch passed 60 s here)
             pg.evaluate(hide, True)
             pg.wait_for_selector("canvas", timeout=60_000)
-            pg.get_by_text("· paused").first.wait_for(timeout=60_000)
+            pg.get_by_text("· paused").first.wait_for(timeout=80_000)
             pg.evaluate(hide, False)
             pg.get_by_text("· running").first.wait_for(timeout=20_000)
             pg.get_by_text("real-time factor").first.wait_for(timeout=60_000)

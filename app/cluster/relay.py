@@ -6,9 +6,9 @@
   small script in front of it: it gives the tab a *seat* (kept in the page address, so a reload
   keeps it), points viser's websocket at this same address (``/lab/?seat=…&lab=CODE``) and
   reports when the tab is hidden or shown (``POST /lab/visibility``: a hidden tab's run is held
-  and costs no CPU; a report the worker cannot place yet, ``{"found": false}`` while the tab's
-  session is being built, is sent again each second while the page stays so, up to
-  ``REPORT_TRIES`` times);
+  and costs no CPU; a report the worker cannot place yet — ``{"found": false}`` while the tab's
+  session is being built, or no answer from a busy worker — is sent again each second while
+  the page stays so, up to ``REPORT_TRIES`` times);
 * ``WS /lab/`` — the relay: the pool places the seat on a worker, the relay opens the
   worker's viser websocket (with the browser's Host, so share links point at the front) and
   copies frames both ways. Only viser's own messages go to the worker: binary msgpack maps of
@@ -66,7 +66,7 @@ WORKER_CLOSED_REASON = (
     "reconnecting with your last configuration"
 )
 
-REPORT_TRIES = 60  # a visibility report is sent again each second at most so many times
+REPORT_TRIES = 120  # a visibility report is sent again each second at most so many times
 
 PAGE_SCRIPT = """<script>
 (function () {
@@ -92,8 +92,9 @@ PAGE_SCRIPT = """<script>
   out.set("websocket", (loc.protocol === "https:" ? "wss://" : "ws://") + loc.host + dir + "?" + q);
   history.replaceState(null, "", dir + "?" + out);
   // hidden or shown: the worker holds or resumes the run. Until the tab's session exists (its
-  // worker may take seconds to build it) the answer is {"found": false}: asked again each
-  // second while the page stays as it was, so a tab hidden early is held all the same
+  // worker may take seconds to build it) the answer is {"found": false}, and a busy worker
+  // may not answer at all (503): asked again each second while the page stays as it was,
+  // so a tab hidden early is held all the same
   function report(tries) {
     var hidden = document.hidden;
     var body = JSON.stringify({ seat: seat, hidden: hidden });
@@ -101,13 +102,14 @@ PAGE_SCRIPT = """<script>
       if (navigator.sendBeacon) navigator.sendBeacon(dir + "visibility", body);
       return;
     }
+    function again() {
+      if (tries < REPORT_TRIES && document.hidden === hidden)
+        setTimeout(function () { if (document.hidden === hidden) report(tries + 1); }, 1000);
+    }
     fetch(dir + "visibility", { method: "POST", body: body, keepalive: true })
       .then(function (r) { return r.json(); })
-      .then(function (d) {
-        if (d && d.found === false && tries < REPORT_TRIES && document.hidden === hidden)
-          setTimeout(function () { if (document.hidden === hidden) report(tries + 1); }, 1000);
-      })
-      .catch(function () {});
+      .then(function (d) { if (!(d && d.found === true)) again(); })
+      .catch(again);
   }
   document.addEventListener("visibilitychange", function () { report(0); });
   if (document.hidden) report(0);  // opened in a background tab
